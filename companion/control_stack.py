@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from companion.control.attitude import make_attitude_controller
+from companion.control.attitude.geometric_pid import GeometricPID
 from companion.control.attitude_reference import (
     AnalyticAttitudeReference,
     AttitudeReference,
@@ -94,6 +95,15 @@ def _angle_of(Q: Array) -> float:
     return math.acos(max(-1.0, min(1.0, c)))
 
 
+def _integrator_of(law: object) -> Array | None:
+    """The integrator state the attitude law used for its latest torque (its diagnostics' ``integrator``)."""
+    fast = getattr(type(law), "integrator_used", None)
+    if fast is not None:
+        return law.integrator_used  # type: ignore[attr-defined]
+    diag = law.last  # type: ignore[attr-defined]
+    return None if diag is None else np.asarray(diag.integrator, dtype=float)
+
+
 class ControlStack:
     """The companion's controllers for one output mode (see module docstring).
 
@@ -127,6 +137,9 @@ class ControlStack:
         self.rate_law = rate_law or GeometricRateLaw()
         self._saturated = False
         self._idle_motors = np.zeros(airframe.n_rotors)
+        # Motors mode with the geometric PID: the fused float path (:meth:`_step_motors`),
+        # the same arithmetic as the modules' public calls without their per-call arrays.
+        self._fast = self.mode is OutputMode.MOTORS and type(self.attitude) is GeometricPID
 
     def reset_reference(self) -> None:
         """Forget the ``Omega_d`` finite-difference history (next step: ``Omega_d = 0``)."""
@@ -155,6 +168,8 @@ class ControlStack:
         """
         h = self.dt if dt is None else float(dt)
         self._fd.h = h
+        if self._fast:
+            return self._step_motors(state, ref, h)
         pos = self.position.update(state.position, state.velocity, state.R, ref)
         att_ref = self._attitude_reference(state, ref, pos)
         R, R_d, Om_d = state.R, att_ref.R_d, att_ref.Omega_d
@@ -172,8 +187,7 @@ class ControlStack:
             saturated = saturated or res.saturated
             torque = np.asarray(res.torque, dtype=float)
             tau_demand = np.asarray(tau, dtype=float)
-            diag = self.attitude.last
-            integrator = None if diag is None else np.asarray(diag.integrator, dtype=float)
+            integrator = _integrator_of(self.attitude)
             sp: Setpoint = MotorSetpoint(np.asarray(res.commands, dtype=float))
             thrust_n = float(res.thrust)
         else:
@@ -190,6 +204,42 @@ class ControlStack:
             setpoint=sp, thrust_n=thrust_n, torque=torque, torque_demand=tau_demand, R_d=R_d, Omega_d=np.asarray(Om_d, dtype=float),
             attitude_error=_angle_of(Q), omega_error=omega_err, position_error=state.position - ref.position,
             position_d=np.asarray(ref.position, dtype=float), saturated=bool(saturated), integrator=integrator,
+        )
+
+    def _step_motors(self, state: StateEstimate, ref: ReferenceSample, h: float) -> ControlOutput:
+        """:meth:`step` in motors mode with the geometric PID, on floats (the hot path).
+
+        The same calls as the generic path in their float forms
+        (``PositionController.solve``, ``FiniteDifferenceAttitudeReference.update_floats``,
+        ``GeometricPID.update_floats``, ``Allocator.allocate_fast``): the set-point, thrust,
+        torques, ``R_d``, ``Omega_d`` and integrator are bit-identical to it. The errors reuse
+        the PID's ``Q = R_d^T R`` and ``omega`` (its plain-float products; the generic path's
+        numpy products may differ from them in the last bit).
+        """
+        R = state.R
+        rl = R.tolist()
+        f, rows, _a_lim, A, tilted, low, high = self.position.solve(
+            state.position.tolist(), state.velocity.tolist(), rl, ref)
+        R_d = np.array(rows)
+        if self.omega_d_method == "analytic":
+            ar = self._analytic.update(ref, A=np.array(A), R=R, omega=state.omega, velocity=state.velocity, thrust=f)
+            Om_d = ar.Omega_d
+            om, dom = Om_d.tolist(), ar.dOmega_d.tolist()
+        else:
+            om, dom = self._fd.update_floats(R_d)
+            Om_d = np.array(om)
+        law: GeometricPID = self.attitude  # type: ignore[assignment]
+        out = law.update_floats(rl, state.omega.tolist(), rows, om, dom, h, self._saturated)
+        t0, t1, t2 = out[0], out[1], out[2]
+        u, torque, thrust_n, alloc_sat = self.allocator.allocate_fast(t0, t1, t2, f)  # type: ignore[union-attr]
+        self._saturated = alloc_sat
+        c = 0.5 * (out[6] + out[10] + out[14] - 1.0)  # angle of Q, as _angle_of
+        return ControlOutput(
+            setpoint=MotorSetpoint(u), thrust_n=thrust_n, torque=torque, torque_demand=np.array((t0, t1, t2)),
+            R_d=R_d, Omega_d=Om_d, attitude_error=math.acos(max(-1.0, min(1.0, c))),
+            omega_error=np.array(out[15:18]), position_error=state.position - ref.position,
+            position_d=np.asarray(ref.position, dtype=float),
+            saturated=bool(tilted or low or high or alloc_sat), integrator=law.integrator_used,
         )
 
     def idle(self, state: StateEstimate | None) -> Setpoint:

@@ -143,7 +143,9 @@ class Flight:
             yaw_offset=scenario.initial.yaw_offset, log=self._sequencer_log,
         )
         self.safety = safety
-        self.metrics = MetricsCollector(with_torque=self.mode is OutputMode.MOTORS)
+        # Bounded: it keeps only the samples the metrics window can select (issue 9 soak).
+        self.metrics = MetricsCollector(with_torque=self.mode is OutputMode.MOTORS,
+                                        window=min(scenario.metrics_window, sequencer_config.duration))
         self.result = FlightResult()
         self.ticks = 0
         self.streamed = 0

@@ -14,7 +14,8 @@ deadline and then spinning on ``time.perf_counter`` (Linux ``nanosleep`` alone
 overshoots by 50-100 us). A tick that overruns its period counts as a missed
 deadline; the schedule then skips the slots already past instead of bursting.
 Measured per tick (:class:`LoopTimer`): wake-up lateness against the schedule
-(the jitter: p50, p99, max), the period between wake-ups, the step time.
+(the jitter: p50, p99, max), the period between wake-ups, the step time; as
+streaming statistics in fixed memory, so a long flight does not grow it.
 
 **Lockstep** (:func:`run_lockstep`, docs/CONTRACTS.md "Lockstep protocol"): the
 vehicle publishes ODOMETRY for tick k and waits for a set-point stamped with
@@ -34,6 +35,7 @@ from __future__ import annotations
 import gc
 import math
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -103,28 +105,129 @@ class LoopStats:
         return dict(self.__dict__)
 
 
+BIN_LO = 1e-7  # s: bottom of the log bins (0.1 us)
+BIN_REL = 2e-3  # relative width of a bin
+BINS = int(math.log(1e2 / BIN_LO) / math.log1p(BIN_REL)) + 2  # up to 100 s: 10,373 bins, 260 kB
+_INV_LO = 1.0 / BIN_LO
+_INV_LOG_STEP = 1.0 / math.log1p(BIN_REL)
+
+
+class StreamQuantiles:
+    """Count, min, max and percentiles of a stream of values (s) in fixed memory.
+
+    A histogram of :data:`BINS` log-spaced bins of relative width :data:`BIN_REL`
+    from :data:`BIN_LO` up (values below it, zero included, share bin 0; values
+    above the top share the last bin), allocated once: it does not grow with the
+    stream. A bin reports its value exactly when all its values were equal (the
+    lockstep jitter: whole microseconds); otherwise its values are taken as spread
+    evenly over it (each within ``BIN_REL`` of the truth). :meth:`percentile`
+    interpolates between order statistics as ``numpy.percentile`` does; min and
+    max are exact.
+    """
+
+    __slots__ = ("n", "min", "max", "_count", "_sum", "_first", "_mixed")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.min = math.inf
+        self.max = -math.inf
+        self._count = array("q", bytes(8 * BINS))
+        self._sum = array("d", bytes(8 * BINS))
+        self._first = array("d", bytes(8 * BINS))
+        self._mixed = array("b", bytes(BINS))
+
+    def add(self, x: float) -> None:
+        self.n += 1
+        if x < self.min:
+            self.min = x
+        if x > self.max:
+            self.max = x
+        if x >= BIN_LO:
+            k = int(math.log(x * _INV_LO) * _INV_LOG_STEP) + 1
+            if k >= BINS:
+                k = BINS - 1
+        else:
+            k = 0
+        c = self._count[k]
+        self._count[k] = c + 1
+        self._sum[k] += x
+        if c == 0:
+            self._first[k] = x
+        elif x != self._first[k]:
+            self._mixed[k] = 1
+
+    def _value(self, k: int, j: int) -> float:
+        """Order statistic ``j`` (0-based) of bin ``k``: exact when the bin holds one value, else
+        spread evenly over the bin (clipped to the bin's mean +- half its width and to [min, max])."""
+        if not self._mixed[k]:
+            return self._first[k]
+        c = self._count[k]
+        if k == 0 or k == BINS - 1:
+            v = self._sum[k] / c
+        else:
+            lo = BIN_LO * math.exp((k - 1) / _INV_LOG_STEP)
+            v = lo + (lo * BIN_REL) * ((j + 0.5) / c)
+        return min(max(v, self.min), self.max)
+
+    def percentile(self, p: float) -> float:
+        """``numpy.percentile(values, p)`` (linear method) over the bins; NaN when empty."""
+        n = self.n
+        if n == 0:
+            return math.nan
+        vi = (n - 1) * (p / 100.0)
+        if vi >= n - 1:
+            return self.max
+        lo = math.floor(vi)
+        gamma = vi - lo
+        counts = np.frombuffer(self._count, dtype=np.int64)
+        cum = np.cumsum(counts)
+        ka = int(np.searchsorted(cum, lo, side="right"))  # bin of order statistic lo (0-based)
+        kb = int(np.searchsorted(cum, lo + 1, side="right"))
+        a = self.min if lo == 0 else self._value(ka, lo - int(cum[ka] - counts[ka]))
+        b = self.max if lo + 1 == n - 1 else self._value(kb, lo + 1 - int(cum[kb] - counts[kb]))
+        d = b - a
+        return b - d * (1.0 - gamma) if gamma >= 0.5 else a + d * gamma
+
+
 class LoopTimer:
-    """Per-tick timing samples (preallocated; no allocation per tick)."""
+    """Per-tick timing, in fixed memory (streaming statistics; nothing kept per tick).
+
+    The period's mean and standard deviation are running (Welford) sums; the
+    jitter and step-time percentiles come from :class:`StreamQuantiles`
+    (lockstep jitter, whole microseconds, exactly; wall-clock values within
+    :data:`BIN_REL`), their maxima exactly.
+    """
 
     def __init__(self, kind: str, period: float, capacity: int = 1 << 16) -> None:
         self.kind = kind
         self.period = float(period)
-        self._t = np.empty(capacity)
-        self._late = np.empty(capacity)
-        self._step = np.empty(capacity)
+        self._lockstep = kind == "lockstep"
+        self._t_prev: float | None = None
+        self._per_n = 0
+        self._per_mean = 0.0
+        self._per_m2 = 0.0
+        self._jit = StreamQuantiles()
+        self._step = StreamQuantiles()
         self.n = 0
         self.missed = 0
         self.wall_start = time.monotonic()
 
     def add(self, t: float, lateness: float, step: float) -> None:
         """One tick at clock time ``t`` (s), ``lateness`` against schedule (s), ``step`` duration (s)."""
-        if self.n == self._t.shape[0]:
-            self._t = np.concatenate((self._t, np.empty_like(self._t)))
-            self._late = np.concatenate((self._late, np.empty_like(self._late)))
-            self._step = np.concatenate((self._step, np.empty_like(self._step)))
-        self._t[self.n] = t
-        self._late[self.n] = lateness
-        self._step[self.n] = step
+        tp = self._t_prev
+        if tp is not None:
+            per = t - tp
+            m = self._per_n + 1
+            self._per_n = m
+            delta = per - self._per_mean
+            self._per_mean += delta / m
+            self._per_m2 += delta * (per - self._per_mean)
+            if self._lockstep:  # sim time: whole microseconds (as numpy.round(x, 6))
+                self._jit.add(round(abs(per - self.period) * 1e6) / 1e6)
+        self._t_prev = t
+        if not self._lockstep:
+            self._jit.add(lateness)
+        self._step.add(step)
         self.n += 1
 
     def stats(self) -> LoopStats:
@@ -133,22 +236,24 @@ class LoopTimer:
         if n == 0:
             return LoopStats(self.kind, 0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
                              self.missed, math.nan, math.nan, math.nan, wall, 0.0)
-        t = self._t[:n]
-        per = np.diff(t) if n > 1 else np.array([self.period])
-        if self.kind == "lockstep":
-            jit = np.round(np.abs(per - self.period), 6)  # sim time: whole microseconds
-        else:
-            jit = self._late[:n]
-        step = self._step[:n]
-        mean_period = float(np.mean(per))
+        if self._per_n:
+            mean_period = self._per_mean
+            std_period = math.sqrt(max(self._per_m2 / self._per_n, 0.0))
+        else:  # one tick: the nominal period
+            mean_period, std_period = self.period, 0.0
+        jit = self._jit
+        if self._lockstep and jit.n == 0:
+            jit = StreamQuantiles()
+            jit.add(0.0)
+        step = self._step
         ms = 1e3
         return LoopStats(
             kind=self.kind, ticks=n, loop_hz=1.0 / mean_period if mean_period > 0 else math.nan,
-            period_mean_ms=mean_period * ms, period_std_ms=float(np.std(per)) * ms,
-            jitter_p50_ms=float(np.percentile(jit, 50)) * ms, jitter_p99_ms=float(np.percentile(jit, 99)) * ms,
-            jitter_max_ms=float(np.max(jit)) * ms, missed_deadlines=int(self.missed),
-            step_p50_ms=float(np.percentile(step, 50)) * ms, step_p99_ms=float(np.percentile(step, 99)) * ms,
-            step_max_ms=float(np.max(step)) * ms, wall_s=wall, wall_ticks_per_s=n / wall if wall > 0 else math.nan,
+            period_mean_ms=mean_period * ms, period_std_ms=std_period * ms,
+            jitter_p50_ms=jit.percentile(50) * ms, jitter_p99_ms=jit.percentile(99) * ms,
+            jitter_max_ms=jit.max * ms, missed_deadlines=int(self.missed),
+            step_p50_ms=step.percentile(50) * ms, step_p99_ms=step.percentile(99) * ms,
+            step_max_ms=step.max * ms, wall_s=wall, wall_ticks_per_s=n / wall if wall > 0 else math.nan,
         )
 
 

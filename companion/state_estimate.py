@@ -62,10 +62,14 @@ class StateEstimate:
 
     def is_finite(self) -> bool:
         """True when every component is finite."""
-        return bool(
-            np.all(np.isfinite(self.position)) and np.all(np.isfinite(self.velocity))
-            and np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.omega))
-        )
+        isf = math.isfinite
+        try:  # per element on plain floats: the hot path (once per control tick)
+            return all(isf(x) for a in (self.position, self.velocity, self.q, self.omega) for x in a.tolist())
+        except TypeError:  # not a flat float array
+            return bool(
+                np.all(np.isfinite(self.position)) and np.all(np.isfinite(self.velocity))
+                and np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.omega))
+            )
 
     @property
     def yaw(self) -> float:

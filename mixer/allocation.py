@@ -324,8 +324,22 @@ class Allocator:
             raise ValueError(f"thrust (N): expected a number, got {thrust!r}") from None
         if not math.isfinite(f):
             raise ValueError(f"thrust (N): expected a finite number, got {f}")
-        demand = (tx, ty, tz)
+        t, saturated = self._solve(tx, ty, tz, f)
+        return self._result(t, (tx, ty, tz), f, saturated)
 
+    def allocate_fast(self, tx: float, ty: float, tz: float, f: float) -> tuple[Array, Array, float, bool]:
+        """:meth:`allocate` for finite floats, unchecked (the control stack's hot path).
+
+        Returns ``(commands, torque, thrust, saturated)``: the same values as the
+        :class:`AllocationResult` fields of that name, without the other fields.
+        """
+        t, saturated = self._solve(tx, ty, tz, f)
+        t_arr = np.array(t)
+        w = self._b4 @ t_arr
+        return self._commands(t, t_arr), w[:3], -float(w[3]), saturated
+
+    def _solve(self, tx: float, ty: float, tz: float, f: float) -> tuple[list[float], bool]:
+        """Normalized rotor thrusts ``t`` in [0, 1] and the saturated flag for a finite demand."""
         # Huge demands (module constant _HUGE): scale torque as a vector, clamp thrust.
         hx, hy, hz = self._huge_torque
         s = max(abs(tx) / hx, abs(ty) / hy, abs(tz) / hz)
@@ -345,24 +359,40 @@ class Allocator:
         if saturated:
             t = self._mode_mix(tx, ty, tz, fz)
             t = [0.0 if ti < 0.0 else 1.0 if ti > 1.0 else ti for ti in t]
-        return self._result(t, demand, f, saturated)
+        return t, saturated
+
+    def _commands(self, t: list[float], t_arr: Array) -> Array:
+        """ESC commands ``u`` (n,) of the thrusts ``t`` (:func:`thrust_to_command_scalar`, inlined)."""
+        fac = self._fac
+        if fac == 0.0:
+            return t_arr.copy()
+        b = 1.0 - fac
+        bb = b * b
+        f4 = 4.0 * fac
+        sqrt = math.sqrt
+        u = []
+        for ti in t:
+            if ti <= 0.0:
+                u.append(0.0)
+            elif ti >= 1.0:
+                u.append(1.0)
+            else:
+                ui = 2.0 * ti / (b + sqrt(bb + f4 * ti))
+                u.append(ui if ui < 1.0 else 1.0)
+        return np.array(u)
 
     def _result(self, t: list[float], demand: tuple[float, float, float], f: float, saturated: bool) -> AllocationResult:
         t_arr = np.array(t)
         w = self._b4 @ t_arr
         torque = w[:3]
-        thrust = -float(w[3])
-        fac = self._fac
-        if fac == 0.0:
-            u_arr = t_arr.copy()
-        else:
-            u_arr = np.array([thrust_to_command_scalar(ti, fac) for ti in t])
+        w0, w1, w2, w3 = w.tolist()
+        thrust = -w3
         return AllocationResult(
-            commands=u_arr,
+            commands=self._commands(t, t_arr),
             normalized_thrust=t_arr,
             torque=torque,
             thrust=thrust,
-            unallocated_torque=np.array(demand) - torque,
+            unallocated_torque=np.array((demand[0] - w0, demand[1] - w1, demand[2] - w2)),
             unallocated_thrust=f - thrust,
             saturated=saturated,
         )

@@ -27,6 +27,7 @@ number of rotors (PX4: ``noutputs``).
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -114,6 +115,86 @@ GCS_RATES = {
     M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 0.0,
 }
 STREAMABLE = frozenset(ONBOARD_RATES)
+
+
+# -- packing ------------------------------------------------------------------------------------
+# pymavlink builds a header object, a CRC object and several buffers per message. The vehicle
+# sends every stream through these classes, whose _pack does the same for an unsigned MAVLink 2
+# frame with fewer objects: the bytes are identical (tests/test_perf_equivalence.py). Signed
+# links, MAVLink 1 and a pymavlink without fastcrc take pymavlink's own _pack.
+
+_HEADER2 = struct.Struct("<BBBBBBBHB")
+_CRC16 = struct.Struct("<H")
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
+_MAVLINK2 = float(mavlink2.WIRE_PROTOCOL_VERSION) == 2.0
+
+
+class _FastPack:
+    """Mixin for a pymavlink message class: a cheaper ``_pack`` (same bytes, see above)."""
+
+    def _pack(self, mav, crc_extra, payload, force_mavlink1=False):  # type: ignore[no-untyped-def]
+        if force_mavlink1 or mav.signing.sign_outgoing or _MCRF4XX is None or not _MAVLINK2:
+            return super()._pack(mav, crc_extra, payload, force_mavlink1)  # type: ignore[misc]
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 truncates trailing zeros
+            plen -= 1
+        if plen != len(payload):
+            payload = payload[:plen]
+        msg_id = self._header.msgId  # type: ignore[attr-defined]
+        seq, src, comp = mav.seq, mav.srcSystem, mav.srcComponent
+        self._header = mavlink2.MAVLink_header(msg_id, 0, 0, plen, seq, src, comp)
+        self._payload = payload
+        frame = _HEADER2.pack(253, plen, 0, 0, seq, src, comp, msg_id & 0xFFFF, msg_id >> 16) + payload
+        crc = _MCRF4XX(frame[1:] + bytes((crc_extra,)), 0xFFFF)
+        self._crc = crc
+        frame += _CRC16.pack(crc)
+        self._msgbuf = bytearray(frame)
+        return frame
+
+
+def _fast(cls: type) -> type:
+    """``cls`` (a pymavlink message class) with :class:`_FastPack`'s ``_pack``."""
+    return type(cls.__name__, (_FastPack, cls), {"__doc__": cls.__doc__, "__module__": __name__})
+
+
+_SysStatus = _fast(M.MAVLink_sys_status_message)
+_ExtendedSysState = _fast(M.MAVLink_extended_sys_state_message)
+_Attitude = _fast(M.MAVLink_attitude_message)
+_AttitudeQuaternion = _fast(M.MAVLink_attitude_quaternion_message)
+_LocalPositionNed = _fast(M.MAVLink_local_position_ned_message)
+_GlobalPositionInt = _fast(M.MAVLink_global_position_int_message)
+_GpsRawInt = _fast(M.MAVLink_gps_raw_int_message)
+_HomePosition = _fast(M.MAVLink_home_position_message)
+_HighresImu = _fast(M.MAVLink_highres_imu_message)
+_BatteryStatus = _fast(M.MAVLink_battery_status_message)
+_ActuatorOutputStatus = _fast(M.MAVLink_actuator_output_status_message)
+
+
+class _Odometry(_FastPack, M.MAVLink_odometry_message):  # type: ignore[misc]
+    """ODOMETRY as :meth:`TelemetryEncoder.odometry` builds it, packed with one struct for the
+    state fields and the covariance tail packed once (it never changes); same bytes as pymavlink."""
+
+    _head = struct.Struct("<Qfff4fffffff")
+    _tail: bytes | None = None  # set by TelemetryEncoder.odometry, with the covariance lists it packed
+    _cov_p: object = None
+    _cov_v: object = None
+
+    def pack(self, mav, force_mavlink1=False):  # type: ignore[no-untyped-def]
+        tail = self._tail
+        if (tail is None or self.pose_covariance is not self._cov_p or self.velocity_covariance is not self._cov_v
+                or (self.frame_id, self.child_frame_id, self.reset_counter, self.estimator_type, self.quality)
+                != _ODOMETRY_TAIL_IDS):
+            return super().pack(mav, force_mavlink1)  # fields changed after the build: pymavlink's pack
+        q = self.q
+        head = self._head.pack(self.time_usec, self.x, self.y, self.z, q[0], q[1], q[2], q[3], self.vx, self.vy,
+                               self.vz, self.rollspeed, self.pitchspeed, self.yawspeed)
+        return self._pack(mav, self.crc_extra, head + tail, force_mavlink1=force_mavlink1)
+
+
+_ODOMETRY_COV = tuple(1e-6 if i in (0, 6, 11, 15, 18, 20) else math.nan for i in range(21))  # diagonal of the
+# upper-right triangle, row-major; the rest unknown (NaN)
+_ODOMETRY_TAIL_IDS = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_NED, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+_ODOMETRY_TAIL = struct.Struct("<21f21fBBBBb").pack(*_ODOMETRY_COV, *_ODOMETRY_COV, *_ODOMETRY_TAIL_IDS)
 
 
 def pressure_hpa(alt_amsl: float) -> float:
@@ -244,7 +325,8 @@ class TelemetryEncoder:
         as PX4 sets ``MAV_SYS_STATUS_PREARM_CHECK`` (SYS_STATUS.hpp).
 
         Error counters (saturating at 65535; ``errors_count*`` are "autopilot-specific"):
-        ``errors_comm`` malformed packets received, ``errors_count1`` rejected set-points,
+        ``errors_comm`` packets dropped on reception (malformed, and with signing on: unsigned,
+        wrongly signed or replayed), ``errors_count1`` rejected set-points,
         ``errors_count2`` unsupported commands, ``errors_count3`` set-points and commands
         addressed to another system, ``errors_count4`` refused commands and parameter sets.
         """
@@ -257,13 +339,13 @@ class TelemetryEncoder:
         if not v.state_valid:
             health &= ~(M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_GPS)
         comm, c1, c2, c3, c4 = (min(int(x), 65535) for x in self.error_counts())
-        return M.MAVLink_sys_status_message(
+        return _SysStatus(
             present, enabled, health, 200, BATTERY_CELLS * BATTERY_CELL_MV, -1, 100, 0, comm, c1, c2, c3, c4
         )
 
     def extended_sys_state(self) -> mavlink2.MAVLink_extended_sys_state_message:
         """EXTENDED_SYS_STATE: not a VTOL (``MAV_VTOL_STATE_UNDEFINED``, as PX4 for a multicopter)."""
-        return M.MAVLink_extended_sys_state_message(
+        return _ExtendedSysState(
             M.MAV_VTOL_STATE_UNDEFINED, int(self.sim.vehicle.landed_state())
         )
 
@@ -271,20 +353,20 @@ class TelemetryEncoder:
         s = self.sim.state
         roll, pitch, yaw = euler_zyx_from_matrix(s.R)
         w = s.omega
-        return M.MAVLink_attitude_message(self._t_ms, roll, pitch, yaw, w[0], w[1], w[2])
+        return _Attitude(self._t_ms, roll, pitch, yaw, w[0], w[1], w[2])
 
     def attitude_quaternion(self) -> mavlink2.MAVLink_attitude_quaternion_message:
         s = self.sim.state
         q = quat_from_matrix(s.R)
         w = s.omega
-        return M.MAVLink_attitude_quaternion_message(
+        return _AttitudeQuaternion(
             self._t_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0, 0.0, 0.0, 0.0]
         )
 
     def local_position_ned(self) -> mavlink2.MAVLink_local_position_ned_message:
         s = self.sim.state
         p, v = s.position, s.velocity
-        return M.MAVLink_local_position_ned_message(self._t_ms, p[0], p[1], p[2], v[0], v[1], v[2])
+        return _LocalPositionNed(self._t_ms, p[0], p[1], p[2], v[0], v[1], v[2])
 
     def global_position_int(self) -> mavlink2.MAVLink_global_position_int_message:
         s = self.sim.state
@@ -292,7 +374,7 @@ class TelemetryEncoder:
         rel = self.home.local[2] - float(s.position[2])
         v = s.velocity
         yaw = euler_zyx_from_matrix(s.R)[2]
-        return M.MAVLink_global_position_int_message(
+        return _GlobalPositionInt(
             self._t_ms, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000.0),
             _i32(rel * 1000.0), _i16(v[0] * 100.0), _i16(v[1] * 100.0), _i16(v[2] * 100.0), _cdeg(yaw),
         )  # fmt: skip
@@ -303,7 +385,7 @@ class TelemetryEncoder:
         vn, ve = float(s.velocity[0]), float(s.velocity[1])
         speed = math.hypot(vn, ve)
         cog = _cdeg(math.atan2(ve, vn)) if speed > 0.2 else 65535
-        return M.MAVLink_gps_raw_int_message(
+        return _GpsRawInt(
             self.sim.t_us, M.GPS_FIX_TYPE_3D_FIX, _i32(lat * 1e7), _i32(lon * 1e7),
             _i32(alt * 1000.0), 80, 80, _u16(speed * 100.0), cog, 12,
             _i32(alt * 1000.0), 300, 400, 100, 0, 0,
@@ -311,25 +393,26 @@ class TelemetryEncoder:
 
     def home_position(self) -> mavlink2.MAVLink_home_position_message:
         h = self.home
-        return M.MAVLink_home_position_message(
+        return _HomePosition(
             _i32(h.lat * 1e7), _i32(h.lon * 1e7), _i32(h.alt * 1000.0),
             h.local[0], h.local[1], h.local[2], [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.sim.t_us,
         )  # fmt: skip
 
     def odometry(self) -> mavlink2.MAVLink_odometry_message:
         s = self.sim.state
-        q = quat_from_matrix(s.R)
-        p, v, w = s.position, s.velocity, s.omega
-        pose_cov = [math.nan] * 21
-        vel_cov = [math.nan] * 21
-        for i in (0, 6, 11, 15, 18, 20):  # diagonal of the upper-right triangle, row-major
-            pose_cov[i] = 1e-6
-            vel_cov[i] = 1e-6
-        return M.MAVLink_odometry_message(
+        q = quat_from_matrix(s.R).tolist()
+        p0, p1, p2 = s.position.tolist()
+        v0, v1, v2 = s.velocity.tolist()
+        w0, w1, w2 = s.omega.tolist()
+        pose_cov = list(_ODOMETRY_COV)
+        vel_cov = list(_ODOMETRY_COV)
+        msg = _Odometry(
             self.sim.t_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_NED,
-            p[0], p[1], p[2], [q[0], q[1], q[2], q[3]], v[0], v[1], v[2], w[0], w[1], w[2],
+            p0, p1, p2, q, v0, v1, v2, w0, w1, w2,
             pose_cov, vel_cov, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100,
         )  # fmt: skip
+        msg._tail, msg._cov_p, msg._cov_v = _ODOMETRY_TAIL, pose_cov, vel_cov
+        return msg
 
     def highres_imu(self) -> mavlink2.MAVLink_highres_imu_message:
         """HIGHRES_IMU: specific force ``R^T (a - g e3)`` and rates in FRD, field, pressure."""
@@ -340,21 +423,21 @@ class TelemetryEncoder:
         mag = s.R.T @ MAG_NED
         _, _, alt = self._global()
         w = s.omega
-        return M.MAVLink_highres_imu_message(
+        return _HighresImu(
             self.sim.t_us, acc[0], acc[1], acc[2], w[0], w[1], w[2], mag[0], mag[1], mag[2],
             pressure_hpa(alt), 0.0, alt, TEMPERATURE_C, 0x1FFF, 0,
         )  # fmt: skip
 
     def battery_status(self) -> mavlink2.MAVLink_battery_status_message:
         cells = [BATTERY_CELL_MV] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
-        return M.MAVLink_battery_status_message(
+        return _BatteryStatus(
             0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells, -1, -1, -1, 100, 0,
             M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
         )  # fmt: skip
 
     def actuator_output_status(self) -> mavlink2.MAVLink_actuator_output_status_message:
         u = [float(x) for x in self.sim.actuation.commands]
-        return M.MAVLink_actuator_output_status_message(self.sim.t_us, len(u), u + [0.0] * (32 - len(u)))
+        return _ActuatorOutputStatus(self.sim.t_us, len(u), u + [0.0] * (32 - len(u)))
 
     def autopilot_version(self) -> mavlink2.MAVLink_autopilot_version_message:
         uid = 0x5349_4D42_0000_0000 | self.sysid  # "SIMB" + sysid
@@ -390,6 +473,7 @@ class StreamScheduler:
         self._defaults = {k: self._interval(r) for k, r in defaults.items()}
         self._interval_us: dict[int, int] = dict(self._defaults)
         self._next_us: dict[int, int] = {k: 0 for k in defaults}
+        self._earliest = 0  # no stream is due before this (us): most ticks need no scan
 
     @staticmethod
     def _interval(rate_hz: float) -> int:
@@ -414,14 +498,27 @@ class StreamScheduler:
             new = max(1, int(round(interval_us)))
         self._interval_us[msg_id] = new
         self._next_us[msg_id] = now_us
+        if now_us < self._earliest:
+            self._earliest = now_us
         return True
 
     def due(self, now_us: int) -> list[int]:
         """Message ids due at ``now_us``; each is rescheduled one interval later (no bursts)."""
+        if now_us < self._earliest:
+            return []
         out = []
+        earliest = None
+        next_us = self._next_us
         for msg_id, interval in self._interval_us.items():
-            if interval and self._next_us[msg_id] <= now_us:
-                out.append(msg_id)
-                nxt = self._next_us[msg_id] + interval
-                self._next_us[msg_id] = nxt if nxt > now_us else now_us + interval
+            if interval:
+                nxt = next_us[msg_id]
+                if nxt <= now_us:
+                    out.append(msg_id)
+                    nxt += interval
+                    if nxt <= now_us:
+                        nxt = now_us + interval
+                    next_us[msg_id] = nxt
+                if earliest is None or nxt < earliest:
+                    earliest = nxt
+        self._earliest = now_us + 1 if earliest is None else earliest
         return out

@@ -67,12 +67,49 @@ def angle(r: Array) -> float:
     return math.atan2(math.sqrt(float(s @ s)), float(c))
 
 
+def log_entries(m00: float, m01: float, m02: float, m10: float, m11: float, m12: float,
+                m20: float, m21: float, m22: float) -> tuple[float, float, float] | None:
+    """:func:`log` of the matrix with these (float) entries, as 3 floats; None near pi.
+
+    The hot-path form (no array in, floats out): the same operations in the same
+    order as :func:`log`, so the result is bit-identical; the one numpy operation
+    left is ``s @ s`` (numpy's dot, which may fuse multiply-adds). Within
+    ``_NEAR_PI`` of pi it returns None: call :func:`log` on the matrix there.
+    """
+    s0 = 0.5 * (m21 - m12)
+    s1 = 0.5 * (m02 - m20)
+    s2 = 0.5 * (m10 - m01)
+    s = np.array((s0, s1, s2))
+    sin_t = math.sqrt(float(s @ s))
+    cos_t = 0.5 * (m00 + m11 + m22 - 1.0)
+    t = math.atan2(sin_t, cos_t)
+    if t < _SMALL_ANGLE:
+        # t / sin t = 1 + t^2/6 + 7 t^4/360 + O(t^6)
+        t2 = t * t
+        k = 1.0 + t2 / 6.0 + 7.0 * t2 * t2 / 360.0
+        return s0 * k, s1 * k, s2 * k
+    if math.pi - t > _NEAR_PI:
+        k = t / sin_t
+        return s0 * k, s1 * k, s2 * k
+    return None
+
+
 def log(r: Array) -> Array:
     """Principal rotation vector ``x`` (rad, |x| <= pi) with ``exp(x) == r``.
 
     At exactly pi the sign of the axis is not defined; the one returned has a
     non-negative largest component.
     """
+    if type(r) is np.ndarray and r.dtype == np.float64 and r.shape == (3, 3):
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r.tolist()
+        x = log_entries(m00, m01, m02, m10, m11, m12, m20, m21, m22)
+        if x is not None:
+            return np.array(x)
+    return _log_matrix(np.asarray(r, dtype=float))
+
+
+def _log_matrix(r: Array) -> Array:
+    """:func:`log` on the (3, 3) array ``r``, all branches (the reference form)."""
     s = vee(r)
     sin_t = math.sqrt(float(s @ s))
     cos_t = 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)

@@ -18,6 +18,14 @@ Array = NDArray[np.float64]
 def quat_normalize(q: Array) -> Array:
     """Unit quaternion with ``w >= 0``; raises ValueError for a zero or non-finite ``q``."""
     q = np.asarray(q, dtype=float)
+    if q.shape == (4,):
+        # np.linalg.norm's own arithmetic (sqrt of numpy's dot), without its per-call overhead
+        n = math.sqrt(float(q.dot(q)))
+        if not math.isfinite(n) or n < 1e-12:
+            raise ValueError(f"quaternion {q.tolist()} cannot be normalised (norm {n})")
+        w, x, y, z = q.tolist()
+        w, x, y, z = w / n, x / n, y / n, z / n
+        return np.array((-w, -x, -y, -z) if w < 0.0 else (w, x, y, z))
     n = float(np.linalg.norm(q))
     if not math.isfinite(n) or n < 1e-12:
         raise ValueError(f"quaternion {q.tolist()} cannot be normalised (norm {n})")
@@ -27,7 +35,10 @@ def quat_normalize(q: Array) -> Array:
 
 def matrix_from_quat(q: Array) -> Array:
     """Rotation matrix (3, 3) of the unit quaternion ``q = (w, x, y, z)``."""
-    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (4,):
+        w, x, y, z = q.tolist()
+    else:
+        w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     return np.array(
         (
             (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)),
@@ -39,20 +50,25 @@ def matrix_from_quat(q: Array) -> Array:
 
 def quat_from_matrix(r: Array) -> Array:
     """Unit quaternion ``(w, x, y, z)``, ``w >= 0``, of a rotation matrix (Shepperd)."""
-    m00, m11, m22 = float(r[0, 0]), float(r[1, 1]), float(r[2, 2])
+    if type(r) is np.ndarray and r.dtype == np.float64 and r.shape == (3, 3):
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = r.tolist()  # the same floats, fewer numpy scalars
+    else:
+        m00, m01, m02 = float(r[0, 0]), r[0, 1], r[0, 2]
+        m10, m11, m12 = r[1, 0], float(r[1, 1]), r[1, 2]
+        m20, m21, m22 = r[2, 0], r[2, 1], float(r[2, 2])
     tr = m00 + m11 + m22
     if tr >= max(m00, m11, m22):
         s = 2.0 * math.sqrt(max(1.0 + tr, 0.0))
-        q = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s)
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
     elif m00 >= m11 and m00 >= m22:
         s = 2.0 * math.sqrt(max(1.0 + m00 - m11 - m22, 0.0))
-        q = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s)
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
     elif m11 >= m22:
         s = 2.0 * math.sqrt(max(1.0 - m00 + m11 - m22, 0.0))
-        q = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s)
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
     else:
         s = 2.0 * math.sqrt(max(1.0 - m00 - m11 + m22, 0.0))
-        q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
     out = np.array(q, dtype=float)
     out /= math.sqrt(float(out @ out))
     return -out if out[0] < 0.0 else out

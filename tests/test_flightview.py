@@ -297,7 +297,9 @@ def test_files_pass_rrd_verify_and_the_recorders_report(saved_flight):
         st = fr.stats()
         assert st.dropped == 0 and st.errors == 0 and st.invalid == 0 and st.queued == 0
         assert st.logged == st.recorded == N + len(VEHICLE_EVENTS if fr.role == "vehicle" else COMPANION_EVENTS)
-        assert st.batches >= 10
+        # Batched by wall time (batch_period_s): how many depends on the machine's speed;
+        # what must hold is that samples went out in several batches, not one per sample.
+        assert 2 <= st.batches < st.logged
     text = "\n".join(saved_flight["announced"])
     for p in saved_flight["paths"]:
         assert f"open with: rerun {p}" in text

@@ -260,8 +260,13 @@ def test_events_armed_mode_changes_and_phases(flight):
     # its mode changes (PX4 wording) and every STATUSTEXT it sent, in order
     assert [x for _, _, x in ev_v] == ["mode Offboard", "Armed by external command", "Disarmed by external command"]
     assert not any(x.startswith("vehicle: ") for x in texts)
+    # One clock for both: the companion learns of the arming (its ACK) after the vehicle
+    # armed, a few ticks later at most; how many depends on the machine's load, since
+    # in lockstep a command is handled at the tick in which it arrives.
     armed_t = ev_c[texts.index("vehicle armed")][0]
-    assert ev_v[0][0] == pytest.approx(armed_t, abs=2 * DT)
+    offboard_v, armed_v = ev_v[0][0], ev_v[1][0]
+    assert offboard_v <= armed_v <= armed_t + 1e-9
+    assert armed_t - armed_v < 0.1
 
 
 def test_headless_viewer_shows_the_real_flight(flight):

@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from so3 import exp, hat, log
+from so3.maps import log_entries
 
 Array = NDArray[np.float64]
 
@@ -83,8 +84,12 @@ class AttitudeReference:
 
 
 def _check_R(R_d: ArrayLike, who: str) -> Array:
-    r = np.asarray(R_d, dtype=float)
-    if r.shape != (3, 3) or not np.all(np.isfinite(r)):
+    r = R_d if type(R_d) is np.ndarray and R_d.dtype == np.float64 else np.asarray(R_d, dtype=float)
+    if r.shape != (3, 3):
+        raise ValueError(f"{who}: R_d must be a finite (3, 3) rotation matrix, got shape {r.shape}")
+    (a, b, c), (d, e, f), (g, h, i) = r.tolist()
+    isf = math.isfinite
+    if not (isf(a) and isf(b) and isf(c) and isf(d) and isf(e) and isf(f) and isf(g) and isf(h) and isf(i)):
         raise ValueError(f"{who}: R_d must be a finite (3, 3) rotation matrix, got shape {r.shape}")
     return r
 
@@ -94,6 +99,9 @@ class FiniteDifferenceAttitudeReference:
 
     Args:
         h: the step between successive ``update`` calls (s): the control period.
+
+    :meth:`update` returns arrays; :meth:`update_floats` (the control stack's hot path)
+    plain floats. Both run the same arithmetic, so their numbers are identical.
     """
 
     def __init__(self, h: float) -> None:
@@ -105,21 +113,38 @@ class FiniteDifferenceAttitudeReference:
     def reset(self) -> None:
         """Forget the history (the next update is tick 0)."""
         self._R_prev: Array | None = None
-        self._Om_prev: Array | None = None
+        self._Om_prev: tuple[float, float, float] | None = None
+
+    def update_floats(self, r: Array) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Push ``R_d,k`` and get ``(Omega_d,k, dOmega_d,k)`` as two float triples.
+
+        ``r`` must be a finite (3, 3) float64 array (unchecked: :meth:`update` checks); it is
+        kept as the history (not copied, as :meth:`update` always did).
+        """
+        h = self.h
+        Rp = self._R_prev
+        self._R_prev = r
+        if Rp is None:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        # paper 5.1: Omega_d,k^ = log(R_d,k-1^T R_d,k)/h; the product stays numpy's (same bits as before)
+        m = Rp.T @ r
+        (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m.tolist()
+        x = log_entries(m00, m01, m02, m10, m11, m12, m20, m21, m22)
+        if x is None:  # within 0.01 rad of pi: the matrix form
+            x = log(m).tolist()
+        om = (x[0] / h, x[1] / h, x[2] / h)
+        p = self._Om_prev
+        dom = (0.0, 0.0, 0.0) if p is None else ((om[0] - p[0]) / h, (om[1] - p[1]) / h, (om[2] - p[2]) / h)
+        self._Om_prev = om
+        return om, dom
 
     def update(self, R_d: ArrayLike) -> AttitudeReference:
         """Push ``R_d,k`` (3, 3) and get ``(R_d,k, Omega_d,k, dOmega_d,k)``."""
         r = _check_R(R_d, "FiniteDifferenceAttitudeReference.update")
-        h = self.h
-        if self._R_prev is None:
-            om = np.zeros(3)
-            dom = np.zeros(3)
-        else:
-            om = log(self._R_prev.T @ r) / h  # paper 5.1: Omega_d,k^ = log(R_d,k-1^T R_d,k)/h
-            dom = np.zeros(3) if self._Om_prev is None else (om - self._Om_prev) / h
-            self._Om_prev = om
-        self._R_prev = r
-        return AttitudeReference(r, om, dom)
+        om, dom = self.update_floats(r)
+        out = object.__new__(AttitudeReference)  # = AttitudeReference(r, ...), without the frozen __init__'s cost
+        out.__dict__.update(R_d=r, Omega_d=np.array(om), dOmega_d=np.array(dom))
+        return out
 
 
 # --------------------------------------------------------------------------

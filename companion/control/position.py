@@ -48,7 +48,7 @@ from companion.control.reference import ReferenceSample
 
 Array = NDArray[np.float64]
 
-_E3 = np.array((0.0, 0.0, 1.0))
+_new = object.__new__
 
 
 @dataclass(frozen=True)
@@ -104,17 +104,21 @@ def heading_frame(b3: Array, yaw: float) -> Array:
     Raises:
         ValueError: ``b3`` (nearly) parallel to ``b1c`` (the heading is undefined).
     """
+    return np.array(_heading_rows(float(b3[0]), float(b3[1]), float(b3[2]), yaw))
+
+
+def _heading_rows(x: float, y: float, z: float, yaw: float) -> tuple[tuple[float, float, float], ...]:
+    """:func:`heading_frame` of ``b3 = (x, y, z)`` as three rows of floats."""
     c, s = math.cos(yaw), math.sin(yaw)
-    x, y, z = float(b3[0]), float(b3[1]), float(b3[2])
     # b3 x (c, s, 0)
     b2 = (-z * s, z * c, x * s - y * c)
     n = math.sqrt(b2[0] ** 2 + b2[1] ** 2 + b2[2] ** 2)
     if n < 1e-9:
-        raise ValueError(f"heading_frame: b3 = {b3.tolist()} is parallel to the heading direction; yaw undefined")
+        raise ValueError(f"heading_frame: b3 = {[x, y, z]} is parallel to the heading direction; yaw undefined")
     b2 = (b2[0] / n, b2[1] / n, b2[2] / n)
     # b2 x b3
     b1 = (b2[1] * z - b2[2] * y, b2[2] * x - b2[0] * z, b2[0] * y - b2[1] * x)
-    return np.array(((b1[0], b2[0], x), (b1[1], b2[1], y), (b1[2], b2[2], z)))
+    return ((b1[0], b2[0], x), (b1[1], b2[1], y), (b1[2], b2[2], z))
 
 
 class PositionController:
@@ -159,34 +163,71 @@ class PositionController:
 
     def demand(self, position: Array, velocity: Array, ref: ReferenceSample) -> Array:
         """``A = m g e3 + P b~ + L_v v~ - m a_d`` (3,) N, world NED (``position``, ``velocity``: (3,) arrays)."""
+        return np.array(self._demand(position.tolist(), velocity.tolist(), ref))
+
+    def _demand(self, p: list[float], v: list[float], ref: ReferenceSample) -> tuple[float, float, float]:
         m = self.mass
         P0, P1, P2 = self._P
         L0, L1, L2 = self._L
-        p0, p1, p2 = position.tolist()
-        v0, v1, v2 = velocity.tolist()
+        p0, p1, p2 = p
+        v0, v1, v2 = v
         r0, r1, r2 = ref.position.tolist()
         w0, w1, w2 = ref.velocity.tolist()
         c0, c1, c2 = ref.acceleration.tolist()
-        return np.array((
+        return (
             P0 * (p0 - r0) + L0 * (v0 - w0) - m * c0,
             P1 * (p1 - r1) + L1 * (v1 - w1) - m * c1,
             m * self.gravity + P2 * (p2 - r2) + L2 * (v2 - w2) - m * c2,
-        ))
+        )
 
     def limit_tilt(self, A: Array) -> tuple[Array, bool]:
         """``A`` with its tilt from ``e3`` limited (vertical part kept); and whether it acted."""
         ax, ay, az = A.tolist()
+        lim, tilted = self._limit_tilt(ax, ay, az)
+        return (A if not tilted else np.array(lim)), tilted
+
+    def _limit_tilt(self, ax: float, ay: float, az: float) -> tuple[tuple[float, float, float], bool]:
         h = math.hypot(ax, ay)
         if az > 0.0 and h <= az * self.tan_max_tilt:
-            return A, False
+            return (ax, ay, az), False
         if az > 1e-9 * (abs(az) + h + 1.0):
             k = az * self.tan_max_tilt / h
-            return np.array((ax * k, ay * k, az)), True
+            return (ax * k, ay * k, az), True
         # A does not point down: keep only the direction of the horizontal demand, at the tilt limit.
         if h > 0.0:
             st, ct = math.sin(self.max_tilt), math.cos(self.max_tilt)
-            return np.array((st * ax / h, st * ay / h, ct)) * 1e-9, True
-        return _E3 * 1e-9, True
+            return (st * ax / h * 1e-9, st * ay / h * 1e-9, ct * 1e-9), True
+        return (0.0, 0.0, 1e-9), True
+
+    def solve(self, p: list[float], v: list[float], r: list[list[float]], ref: ReferenceSample) -> tuple:
+        """:meth:`update` on plain floats (the control stack's hot path), same arithmetic.
+
+        Args:
+            p, v: position and velocity as 3 floats each; r: the rows of ``R`` (``R.tolist()``).
+            ref: the reference sample.
+
+        Returns:
+            ``(f, R_d rows, A_lim, A, tilted, thrust_low, thrust_high)``: the thrust (N),
+            ``R_d`` as 3 rows of floats, the limited and the raw demand (3 floats each)
+            and the limit flags. ``b3_d = A_lim / |A_lim|`` and ``force = -A_lim``.
+        """
+        A = self._demand(p, v, ref)
+        if not math.isfinite(A[0] + A[1] + A[2]):
+            raise ValueError(f"PositionController.update: non-finite demand from position {np.array(p)}, "
+                             f"velocity {np.array(v)}")
+        A_lim, tilted = self._limit_tilt(*A)
+        a0, a1, a2 = A_lim
+        n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        rows = _heading_rows(a0 / n, a1 / n, a2 / n, ref.yaw)
+        # paper: f = e3^T R^T A = (R e3) . A  (the current body z axis)
+        (_, _, r02), (_, _, r12), (_, _, r22) = r
+        f_raw = r02 * a0 + r12 * a1 + r22 * a2
+        if not math.isfinite(f_raw):
+            raise ValueError(f"PositionController.update: non-finite thrust for attitude R = {r}")
+        low = f_raw < self.min_thrust
+        high = f_raw > self.max_thrust
+        f = min(max(f_raw, self.min_thrust), self.max_thrust)
+        return f, rows, A_lim, A, tilted, low, high
 
     def update(self, position: ArrayLike, velocity: ArrayLike, R: ArrayLike, ref: ReferenceSample) -> PositionOutput:
         """Thrust and desired attitude for the state ``(position, velocity, R)``.
@@ -205,20 +246,14 @@ class PositionController:
                 f"PositionController.update: expected position (3,), velocity (3,), R (3, 3); "
                 f"got {p.shape}, {v.shape}, {r.shape}"
             )
-        A = self.demand(p, v, ref)
-        if not math.isfinite(float(A[0] + A[1] + A[2])):
-            raise ValueError(f"PositionController.update: non-finite demand from position {p}, velocity {v}")
-        A_lim, tilted = self.limit_tilt(A)
-        a0, a1, a2 = A_lim.tolist()
+        f, rows, A_lim, A, tilted, low, high = self.solve(p.tolist(), v.tolist(), r.tolist(), ref)
+        a0, a1, a2 = A_lim
         n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        b3 = A_lim / n
-        R_d = heading_frame(b3, ref.yaw)
-        # paper: f = e3^T R^T A = (R e3) . A  (the current body z axis)
-        (_, _, r02), (_, _, r12), (_, _, r22) = r.tolist()
-        f_raw = r02 * a0 + r12 * a1 + r22 * a2
-        if not math.isfinite(f_raw):
-            raise ValueError(f"PositionController.update: non-finite thrust for attitude R = {r.tolist()}")
-        low = f_raw < self.min_thrust
-        high = f_raw > self.max_thrust
-        f = min(max(f_raw, self.min_thrust), self.max_thrust)
-        return PositionOutput(f, R_d, b3, -A_lim, A, PositionSaturation(tilted, low, high))
+        # The frozen dataclasses filled through their instance dict: the same objects as their
+        # __init__ builds (fields, equality, repr, frozen), in half the time (once per tick).
+        sat = _new(PositionSaturation)
+        sat.__dict__.update(tilt=tilted, thrust_low=low, thrust_high=high)
+        out = _new(PositionOutput)
+        out.__dict__.update(thrust=f, R_d=np.array(rows), b3_d=np.array((a0 / n, a1 / n, a2 / n)),
+                            force=np.array((-a0, -a1, -a2)), A=np.array(A), saturated=sat)
+        return out

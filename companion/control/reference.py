@@ -88,11 +88,18 @@ class ReferenceSample:
 
 
 def _sample(t: float, p: Sequence[float], v: Sequence[float], a: Sequence[float], j: Sequence[float],
-            s: Sequence[float], yaw: float, yaw_rate: float, yaw_acc: float) -> ReferenceSample:
-    return ReferenceSample(
-        t, np.array(p, dtype=float), np.array(v, dtype=float), np.array(a, dtype=float),
-        np.array(j, dtype=float), np.array(s, dtype=float), _wrap(yaw), float(yaw_rate), float(yaw_acc),
+            s: Sequence[float], yaw: float, yaw_rate: float, yaw_acc: float,
+            _new=object.__new__, _array=np.array) -> ReferenceSample:
+    # The frozen dataclass's own __init__ sets each field through object.__setattr__; filling the
+    # instance dict directly builds the same object (same fields, equality, repr, still frozen)
+    # in about half the time: this runs once per control tick.
+    out = _new(ReferenceSample)
+    out.__dict__.update(
+        t=t, position=_array(p, dtype=float), velocity=_array(v, dtype=float), acceleration=_array(a, dtype=float),
+        jerk=_array(j, dtype=float), snap=_array(s, dtype=float), yaw=_wrap(yaw), yaw_rate=float(yaw_rate),
+        yaw_acc=float(yaw_acc),
     )
+    return out
 
 
 class Reference(ABC):
@@ -173,11 +180,13 @@ class Helix(Reference):
             raise ValueError(f"Helix heading: 'tangent' or 'fixed', got {heading!r}")
         self.tangent = heading == "tangent"
         self.yaw0 = float(yaw)
+        r, w = self.r, self.w
+        self._rw = (r * w, r * w * w, r * w ** 3, r * w ** 4)
 
     def sample(self, t: float) -> ReferenceSample:
         r, w = self.r, self.w
         c, s = math.cos(w * t), math.sin(w * t)
-        rw, rw2, rw3, rw4 = r * w, r * w * w, r * w ** 3, r * w ** 4
+        rw, rw2, rw3, rw4 = self._rw
         if self.tangent:
             yaw, yr = w * t + 0.5 * math.pi, w
         else:

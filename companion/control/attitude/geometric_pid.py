@@ -267,11 +267,11 @@ class GeometricPID:
             if (R.shape != _S33 or Omega.shape != _S3 or ref.R_d.shape != _S33
                     or ref.Omega_d.shape != _S3 or ref.dOmega_d.shape != _S3):
                 raise ValueError
-            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-            (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = ref.R_d.tolist()
-            w0, w1, w2 = Omega.tolist()
-            a0, a1, a2 = ref.Omega_d.tolist()
-            b0, b1, b2 = ref.dOmega_d.tolist()
+            r = R.tolist()
+            d = ref.R_d.tolist()
+            w = Omega.tolist()
+            a = ref.Omega_d.tolist()
+            b = ref.dOmega_d.tolist()
         except (AttributeError, ValueError, TypeError):
             # Slow path: lists, wrong shapes, missing fields -> clear errors.
             R = as_rotation(R, "R")
@@ -279,11 +279,22 @@ class GeometricPID:
             for fld in ("R_d", "Omega_d", "dOmega_d"):
                 if not hasattr(ref, fld):
                     raise ValueError(f"ref: expected an AttitudeReference (R_d, Omega_d, dOmega_d), got {ref!r}") from None
-            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-            (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = as_rotation(ref.R_d, "ref.R_d").tolist()
-            w0, w1, w2 = Omega.tolist()
-            a0, a1, a2 = as_vector3(ref.Omega_d, "ref.Omega_d").tolist()
-            b0, b1, b2 = as_vector3(ref.dOmega_d, "ref.dOmega_d").tolist()
+            r = R.tolist()
+            d = as_rotation(ref.R_d, "ref.R_d").tolist()
+            w = Omega.tolist()
+            a = as_vector3(ref.Omega_d, "ref.Omega_d").tolist()
+            b = as_vector3(ref.dOmega_d, "ref.dOmega_d").tolist()
+        return self._law_floats(r, w, d, a, b, f)
+
+    def _law_floats(self, r: Any, w: Any, d: Any, a: Any, b: Any, f: Sequence[float]) -> tuple[float, ...]:
+        """:meth:`_law` on plain floats: ``r``, ``d`` rows of ``R``, ``R_d`` (3 x 3 floats),
+        ``w``, ``a``, ``b`` the 3 floats of ``Omega``, ``Omega_d``, ``dOmega_d`` (unchecked
+        except for the finiteness of the result)."""
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = r
+        (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = d
+        w0, w1, w2 = w
+        a0, a1, a2 = a
+        b0, b1, b2 = b
         k1, k2, k3 = self.K
         kp, kd, ki = self.k_P, self.k_D, self.k_I
         j00, j01, j02, j10, j11, j12, j20, j21, j22 = self._j
@@ -378,8 +389,28 @@ class GeometricPID:
         """
         if not 0.0 < dt < math.inf:
             raise ValueError(f"dt: must be finite and > 0 (s), got {dt!r}")
+        out = self._law(R, Omega, ref, self._f)
+        self._advance(out, dt, saturated)
+        return np.array(out[0:3])
+
+    def update_floats(self, r: Any, w: Any, d: Any, a: Any, b: Any, dt: float,
+                      saturated: bool = False) -> tuple[float, ...]:
+        """:meth:`update` on plain floats (the control stack's hot path), same arithmetic.
+
+        ``r``, ``d``: rows of ``R`` and ``R_d`` (``ndarray.tolist()`` of the (3, 3)); ``w``,
+        ``a``, ``b``: ``Omega``, ``Omega_d``, ``dOmega_d`` as 3 floats each. Returns the
+        flat tuple of :meth:`_law` (``[0:3]`` the torque, ``[6:15]`` ``Q`` row-major,
+        ``[15:18]`` ``omega``); the integrator used is :attr:`integrator_used`.
+        """
+        if not 0.0 < dt < math.inf:
+            raise ValueError(f"dt: must be finite and > 0 (s), got {dt!r}")
+        out = self._law_floats(r, w, d, a, b, self._f)
+        self._advance(out, dt, saturated)
+        return out
+
+    def _advance(self, out: tuple[float, ...], dt: float, saturated: bool) -> None:
+        """Explicit Euler step of ``F_I`` with anti-windup; remember the step for ``last``."""
         f = self._f
-        out = self._law(R, Omega, ref, f)
         t0, t1, t2, df0, df1, df2 = out[0:6]
         hold = (False, False, False)
         if self.k_I == 0.0:
@@ -398,7 +429,11 @@ class GeometricPID:
             else:
                 self._f = [f[0] + dt * df0, f[1] + dt * df1, f[2] + dt * df2]
         self._last = (out, f, hold)
-        return np.array((t0, t1, t2))
+
+    @property
+    def integrator_used(self) -> Array | None:
+        """``F_I`` (3,) the latest ``update`` used for its torque (= ``last.integrator``), None before one."""
+        return None if self._last is None else np.array(self._last[1])
 
     @property
     def last(self) -> AttitudeDiagnostics | None:
