@@ -54,49 +54,29 @@ from companion.outputs import OutputMode
 from companion.safety import SafetyConfig
 from companion.session import EXIT_INTERRUPTED, EXIT_LINK_LOST, EXIT_USAGE, FlyOptions, SessionError
 from companion.urls import DEFAULT_URL, UrlError, parse_url
+from scenario.cli_options import (
+    HintingParser,
+    add_signing_key_option,
+    check_rerun_spec,
+    checked_option,
+    load_signing_key,
+    positive_float,
+)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
-        self.print_usage(sys.stderr)
-        print(f"companion: error: {_did_you_mean(self, message)}", file=sys.stderr)
-        raise SystemExit(EXIT_USAGE)
+class _Parser(HintingParser):
+    """The shared one-line error (:class:`scenario.cli_options.HintingParser`), always as ``companion: error:``."""
 
+    error_prog = "companion"
+    exit_code = EXIT_USAGE
 
-def _did_you_mean(parser: argparse.ArgumentParser, message: str) -> str:
-    """Add a did-you-mean hint to argparse's message for an unknown option or a wrong choice."""
-    import difflib
-    import re
-
-    m = re.match(r"unrecognized arguments: (.*)", message)
-    if m:
-        opts = {o for a in parser._actions for o in a.option_strings if o.startswith("--")}
-        for a in parser._actions:  # the subcommands' options too (the top parser reports them)
+    def hint_options(self) -> list[str]:
+        """Every ``--`` option, and the subcommands' options too (the top parser reports them)."""
+        opts = {o for a in self._actions for o in a.option_strings if o.startswith("--")}
+        for a in self._actions:
             if isinstance(a, argparse._SubParsersAction):
                 opts |= {o for sp in a.choices.values() for b in sp._actions for o in b.option_strings}
-        hints = []
-        for tok in m.group(1).split():
-            name = tok.split("=", 1)[0]
-            close = difflib.get_close_matches(name, sorted(opts), n=1, cutoff=0.6) if name.startswith("-") else []
-            if close:
-                hints.append(f"{name}: did you mean {close[0]}?")
-        return message + ("; " + "; ".join(hints) if hints else "") + " (see --help for the options)"
-    m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
-    if m:
-        close = difflib.get_close_matches(m.group(1), re.findall(r"'([^']*)'", m.group(2)), n=1, cutoff=0.5)
-        if close:
-            return message + f" (did you mean {close[0]!r}?)"
-    return message
-
-
-def _positive(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (x > 0 and math.isfinite(x)):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return x
+        return sorted(opts)
 
 
 def _instance(text: str) -> int:
@@ -147,9 +127,10 @@ def _common(p: argparse.ArgumentParser, rerun_default: str, stale_default: float
                    help="override a scenario key, e.g. control.attitude_gains.k_I=0.0 (repeatable)")
     p.add_argument("--mode", type=_mode, default="motors", help="motors | attitude | rates (default motors)")
     p.add_argument("--lockstep", action="store_true", help="drive the bundled vehicle in lockstep (sim-bridge --lockstep)")
-    p.add_argument("--rate", type=_positive, default=None, metavar="HZ",
+    p.add_argument("--rate", type=positive_float, default=None, metavar="HZ",
                    help="control rate (default: scenario control.rate in lockstep, 250 Hz in real time)")
-    p.add_argument("--duration", type=_positive, default=None, metavar="S", help="mission length (default: scenario duration)")
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                   help="mission length (default: scenario duration)")
     p.add_argument("--rerun", nargs="+", default=[rerun_default], metavar="SPEC",
                    help=f"flightview sink: off, auto, spawn, serve, save PATH.rrd, connect URL; "
                         f"combine with '+' (default {rerun_default})")
@@ -159,17 +140,14 @@ def _common(p: argparse.ArgumentParser, rerun_default: str, stale_default: float
                         f"(default {'on' if rerun_state_default else 'off'})")
     p.add_argument("--hover-thrust", type=_fraction, default=None, metavar="H",
                    help="the vehicle's normalized hover thrust (PX4 MPC_THR_HOVER); default from the airframe")
-    p.add_argument("--connect-timeout", type=_positive, default=10.0, metavar="S",
+    p.add_argument("--connect-timeout", type=positive_float, default=10.0, metavar="S",
                    help="wait this long for the vehicle's heartbeat (default 10)")
-    p.add_argument("--stale-timeout", type=_positive, default=stale_default, metavar="S",
+    p.add_argument("--stale-timeout", type=positive_float, default=stale_default, metavar="S",
                    help=f"no state for this long stops the stream (default {stale_default:g})")
-    p.add_argument("--heartbeat-timeout", type=_positive, default=3.0, metavar="S",
+    p.add_argument("--heartbeat-timeout", type=positive_float, default=3.0, metavar="S",
                    help="no heartbeat for this long = vehicle lost (default 3)")
     p.add_argument("--recording-id", default=None, help="flightview recording id (share it with the vehicle)")
-    p.add_argument("--signing-key", default=None, metavar="PATH",
-                   help="MAVLink 2 signing key file (64 hex digits, or PX4's 40-byte mavlink-signing-key.bin; "
-                        "'python -m mavsign keygen PATH' writes one): sign what we send, accept only correctly "
-                        "signed vehicle messages")
+    add_signing_key_option(p, "sign what we send, accept only correctly signed vehicle messages")
     p.add_argument("--quiet", action="store_true", help="only warnings, errors and the summary")
 
 
@@ -196,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     _common(demo, "auto", stale_default=0.5, rerun_state_default=False)
     demo.add_argument("--report", type=Path, default=None, metavar="PATH", help="write the flight summary as JSON")
     demo.add_argument("--instance", type=_instance, default=None, help="SITL instance (default: the first free one)")
-    demo.add_argument("--speed", type=_positive, default=None, help="sim-bridge --speed (real-time factor)")
+    demo.add_argument("--speed", type=positive_float, default=None, help="sim-bridge --speed (real-time factor)")
     demo.add_argument("--vehicle-log", type=Path, default=None, metavar="PATH",
                       help="where the vehicle's output goes (default out/demo/sim-bridge-<instance>.log)")
 
@@ -210,17 +188,15 @@ def build_parser() -> argparse.ArgumentParser:
     ctl = sub.add_parser("ctl", help="send a command to a running daemon")
     ctl.add_argument("--control", type=Path, default=None, metavar="PATH",
                      help="the daemon's socket (default: that of udpin://...:14540)")
-    ctl.add_argument("--timeout", type=_positive, default=3600.0, metavar="S", help="wait this long for the answer")
+    ctl.add_argument("--timeout", type=positive_float, default=3600.0, metavar="S",
+                     help="wait this long for the answer")
     ctl.add_argument("words", nargs=argparse.REMAINDER, help="status | fly [...] | land | stop | wait [S] | quit")
     return p
 
 
 def _options(ns: argparse.Namespace) -> FlyOptions:
     url = getattr(ns, "url", DEFAULT_URL)
-    try:
-        parse_url(url)
-    except UrlError as exc:
-        raise SessionError(f"--url: {exc}") from None
+    checked_option("--url", parse_url, url, SessionError, UrlError)
     try:
         safety = SafetyConfig(stale_state_s=ns.stale_timeout, heartbeat_timeout_s=ns.heartbeat_timeout)
     except ValueError as exc:
@@ -232,39 +208,15 @@ def _options(ns: argparse.Namespace) -> FlyOptions:
         lockstep=ns.lockstep, rate_hz=ns.rate, duration=ns.duration, rerun=" ".join(ns.rerun),
         report=getattr(ns, "report", None), connect_timeout=ns.connect_timeout, hover_thrust=ns.hover_thrust,
         on_loss=getattr(ns, "on_loss", "exit"), safety=safety, recording_id=ns.recording_id,
-        rerun_state=ns.rerun_state, signing=_signing_key(ns.signing_key),
+        rerun_state=ns.rerun_state, signing=load_signing_key(ns.signing_key, SessionError, console.warn),
     )
-
-
-def _signing_key(path: str | None) -> Any:
-    """The ``--signing-key`` file, validated (:mod:`mavsign.keys`); None without the option."""
-    if path is None:
-        return None
-    from mavsign import KeyFileError, load_key
-
-    try:
-        key = load_key(path)
-    except KeyFileError as exc:
-        raise SessionError(f"--signing-key: {exc}") from None
-    for w in key.warnings:
-        console.warn(f"--signing-key: {w}")
-    return key
-
-
-def _check_rerun(spec: str) -> None:
-    from flightview import SinkSpecError, parse_sink_spec
-
-    try:
-        parse_sink_spec(spec)
-    except SinkSpecError as exc:
-        raise SessionError(f"--rerun: {exc}") from None
 
 
 def _cmd_fly(ns: argparse.Namespace, interrupt: Interrupt) -> int:
     from companion.session import fly
 
     opts = _options(ns)
-    _check_rerun(opts.rerun)
+    check_rerun_spec(opts.rerun, SessionError)
     summary = fly(opts, interrupt)
     return int(summary["exit_code"])
 
@@ -279,7 +231,7 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
     from companion.sitl import MAX_INSTANCE, VehicleProcess, find_free_instance, instance_free, instance_ports
 
     opts = _options(ns)
-    _check_rerun(opts.rerun)
+    check_rerun_spec(opts.rerun, SessionError)
     _sc, airframe = load_setup(opts)
     opts.recording_id = opts.recording_id or new_recording_id()
     if ns.instance is not None:
@@ -365,7 +317,7 @@ def _cmd_run(ns: argparse.Namespace, interrupt: Interrupt) -> int:
     from companion.daemon import Daemon, default_control_path
 
     opts = _options(ns)
-    _check_rerun(opts.rerun)
+    check_rerun_spec(opts.rerun, SessionError)
     path = ns.control or default_control_path(parse_url(opts.url).port)
     return Daemon(opts, path).serve(interrupt)
 

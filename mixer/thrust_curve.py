@@ -42,11 +42,12 @@ def _check_fac(fac: float) -> float:
     return f
 
 
-def _as_finite(x: ArrayLike, name: str) -> Array:
+def _clipped_unit(x: ArrayLike, name: str) -> Array:
+    """``x`` (any shape) checked finite, then clipped to [0, 1] (module docstring: a rotor's range)."""
     a = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: expected finite numbers, got {a.tolist()!r}")
-    return a
+    return np.clip(a, 0.0, 1.0)
 
 
 def command_to_thrust(u: ArrayLike, fac: float) -> float | Array:
@@ -63,7 +64,7 @@ def command_to_thrust(u: ArrayLike, fac: float) -> float | Array:
         ValueError: ``fac`` outside [0, 1] or a non-finite ``u``.
     """
     f = _check_fac(fac)
-    uc = np.clip(_as_finite(u, "u (command)"), 0.0, 1.0)
+    uc = _clipped_unit(u, "u (command)")
     t = uc * ((1.0 - f) + f * uc)
     return float(t) if t.ndim == 0 else t
 
@@ -82,7 +83,7 @@ def thrust_to_command(t: ArrayLike, fac: float) -> float | Array:
         ValueError: ``fac`` outside [0, 1] or a non-finite ``t``.
     """
     f = _check_fac(fac)
-    tc = np.clip(_as_finite(t, "t (normalized thrust)"), 0.0, 1.0)
+    tc = _clipped_unit(t, "t (normalized thrust)")
     b = 1.0 - f
     # Rationalised root of f u^2 + b u - t = 0 (module docstring). The
     # denominator is 0 only for t = 0 and fac = 1, where u = 0: the floor

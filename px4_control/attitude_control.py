@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from px4_control._checks import finite_vector
 from so3 import quat_conjugate, quat_multiply
 
 Array = NDArray[np.float64]
@@ -45,18 +46,8 @@ MC_PITCHRATE_MAX = 220.0  # deg/s
 MC_YAWRATE_MAX = 200.0  # deg/s
 
 
-def _vector(x: ArrayLike, n: int, name: str) -> Array:
-    v = np.asarray(x, dtype=float)
-    if v.shape != (n,):
-        raise ValueError(f"{name}: expected shape ({n},), got {v.shape}")
-    # A NaN or inf anywhere makes the sum non-finite; cheaper than np.all(np.isfinite(v)).
-    if not math.isfinite(float(v.sum())):
-        raise ValueError(f"{name}: must be finite, got {v.tolist()}")
-    return v
-
-
 def _unit_quat(q: ArrayLike, name: str) -> Array:
-    v = _vector(q, 4, name)
+    v = finite_vector(q, name, 4)
     n = math.sqrt(float(v @ v))
     if n < 1e-9:
         raise ValueError(f"{name}: zero quaternion")
@@ -157,7 +148,7 @@ class AttitudeControl:
         As PX4 ``setProportionalGain``: the yaw gain is divided by the weight so
         that the small-error yaw loop gain stays ``p[2]`` whatever the weight.
         """
-        gain = _vector(p, 3, "attitude P gain").copy()
+        gain = finite_vector(p, "attitude P gain").copy()
         if np.any(gain < 0.0):
             raise ValueError(f"attitude P gains must be >= 0, got {gain.tolist()}")
         w = float(yaw_weight)
@@ -170,7 +161,7 @@ class AttitudeControl:
 
     def set_rate_limit(self, rate_limit: ArrayLike) -> None:
         """Set per-axis body-rate limits (rad/s, > 0), PX4 ``MC_*RATE_MAX``."""
-        lim = _vector(rate_limit, 3, "rate limit (rad/s)")
+        lim = finite_vector(rate_limit, "rate limit (rad/s)")
         if np.any(lim <= 0.0):
             raise ValueError(f"rate limits must be > 0 rad/s, got {lim.tolist()}")
         self._rate_limit = lim.copy()
@@ -247,7 +238,7 @@ class AttitudeControl:
                 raise ValueError(f"yawspeed setpoint must be finite or None, got {yawspeed_setpoint!r}")
             rate_sp = rate_sp + _world_z_in_body(q) * r
         if body_rate_feedforward is not None:
-            rate_sp = rate_sp + _vector(body_rate_feedforward, 3, "body-rate feed-forward (rad/s)")
+            rate_sp = rate_sp + finite_vector(body_rate_feedforward, "body-rate feed-forward (rad/s)")
 
         # (5) Rate limits.
         return np.clip(rate_sp, -self._rate_limit, self._rate_limit)

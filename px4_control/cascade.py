@@ -48,6 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mixer.airframe import Airframe
+from px4_control._checks import finite_vector, time_step
 from px4_control.attitude_control import AttitudeControl, AttitudeGains
 from px4_control.rate_control import RateControl, RateGains
 from px4_control.thrust_mapping import TorqueScaling, torque_scale
@@ -70,15 +71,6 @@ class AttitudeReferenceLike(Protocol):
     R_d: ArrayLike
     Omega_d: ArrayLike
     dOmega_d: ArrayLike
-
-
-def _vector(x: ArrayLike, name: str) -> Array:
-    v = np.asarray(x, dtype=float)
-    if v.shape != (3,):
-        raise ValueError(f"{name}: expected shape (3,), got {v.shape}")
-    if not math.isfinite(float(v.sum())):
-        raise ValueError(f"{name}: must be finite, got {v.tolist()}")
-    return v
 
 
 def _rotation(x: ArrayLike, name: str) -> Array:
@@ -193,11 +185,9 @@ class Px4Cascade:
         in the desired body frame)."""
         r = _rotation(R, "R")
         r_d = _rotation(R_d, "R_d")
-        w = _vector(omega, "omega (rad/s)")
-        w_d = _vector(omega_d_ff, "Omega_d (rad/s)")
-        h = float(dt)
-        if not math.isfinite(h) or h <= 0.0:
-            raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+        w = finite_vector(omega, "omega (rad/s)")
+        w_d = finite_vector(omega_d_ff, "Omega_d (rad/s)")
+        h = time_step(dt)
         self._set_saturation(saturated)
 
         yawspeed = None
@@ -221,7 +211,7 @@ class Px4Cascade:
             else:
                 self.rate.set_saturation_status(np.zeros(3, bool), np.zeros(3, bool))
         else:
-            self.rate.set_saturation_from_unallocated(_vector(saturated, "unallocated torque"))
+            self.rate.set_saturation_from_unallocated(finite_vector(saturated, "unallocated torque"))
 
     def _angular_acceleration(self, w: Array, dt: float) -> Array:
         if self._omega_prev is not None:

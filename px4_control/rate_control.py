@@ -35,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from px4_control._checks import finite_vector, time_step
+
 Array = NDArray[np.float64]
 
 # PX4 parameter defaults (src/modules/mc_rate_control/mc_rate_control_params.yaml).
@@ -47,16 +49,6 @@ MC_RR_INT_LIM, MC_PR_INT_LIM, MC_YR_INT_LIM = 0.3, 0.3, 0.3  # normalized torque
 
 # RateControl::updateIntegral: rate error at which i_factor reaches 0.
 _I_FACTOR_RATE = math.radians(400.0)
-
-
-def _vector(x: ArrayLike, name: str) -> Array:
-    v = np.asarray(x, dtype=float)
-    if v.shape != (3,):
-        raise ValueError(f"{name}: expected shape (3,), got {v.shape}")
-    # A NaN or inf anywhere makes the sum non-finite; cheaper than np.all(np.isfinite(v)).
-    if not math.isfinite(float(v.sum())):
-        raise ValueError(f"{name}: must be finite, got {v.tolist()}")
-    return v
 
 
 def _flags(x: ArrayLike, name: str) -> NDArray[np.bool_]:
@@ -107,9 +99,10 @@ class RateControl:
         self._rate_int = np.zeros(3)
         self._sat_pos = np.zeros(3, dtype=bool)
         self._sat_neg = np.zeros(3, dtype=bool)
-        k = _vector(g.k, "rate gain K")
+        k = finite_vector(g.k, "rate gain K")
         # MulticopterRateControl::parameters_updated: K scales P, I and D.
-        self.set_gains(k * _vector(g.p, "rate P"), k * _vector(g.i, "rate I"), k * _vector(g.d, "rate D"))
+        self.set_gains(k * finite_vector(g.p, "rate P"), k * finite_vector(g.i, "rate I"),
+                       k * finite_vector(g.d, "rate D"))
         self.set_feed_forward_gain(g.ff)
         self.set_integrator_limit(g.integrator_limit)
 
@@ -117,14 +110,14 @@ class RateControl:
 
     def set_gains(self, p: ArrayLike, i: ArrayLike, d: ArrayLike) -> None:
         """Set parallel-form P (per rad/s), I (per rad) and D (per rad/s^2) gains, each (3,), >= 0."""
-        gp, gi, gd = _vector(p, "rate P"), _vector(i, "rate I"), _vector(d, "rate D")
+        gp, gi, gd = finite_vector(p, "rate P"), finite_vector(i, "rate I"), finite_vector(d, "rate D")
         if np.any(gp < 0.0) or np.any(gi < 0.0) or np.any(gd < 0.0):
             raise ValueError("rate P, I and D gains must be >= 0")
         self._gain_p, self._gain_i, self._gain_d = gp.copy(), gi.copy(), gd.copy()
 
     def set_integrator_limit(self, limit: ArrayLike) -> None:
         """Set the integral's absolute limit per axis (normalized torque, >= 0)."""
-        lim = _vector(limit, "integrator limit")
+        lim = finite_vector(limit, "integrator limit")
         if np.any(lim < 0.0):
             raise ValueError(f"integrator limits must be >= 0, got {lim.tolist()}")
         self._lim_int = lim.copy()
@@ -132,7 +125,7 @@ class RateControl:
 
     def set_feed_forward_gain(self, ff: ArrayLike) -> None:
         """Set the rate-set-point feed-forward gain per axis (normalized torque per rad/s)."""
-        self._gain_ff = _vector(ff, "rate feed-forward gain").copy()
+        self._gain_ff = finite_vector(ff, "rate feed-forward gain").copy()
 
     def set_saturation_status(self, positive: ArrayLike, negative: ArrayLike) -> None:
         """Record which axes the allocator could not serve, per direction (3 flags each).
@@ -146,7 +139,7 @@ class RateControl:
 
     def set_saturation_from_unallocated(self, unallocated_torque: ArrayLike, eps: float = 1e-6) -> None:
         """Saturation flags from the allocator's unallocated torque (3,), as PX4 derives them."""
-        u = _vector(unallocated_torque, "unallocated torque")
+        u = finite_vector(unallocated_torque, "unallocated torque")
         self.set_saturation_status(u > eps, u < -eps)
 
     def reset_integral(self) -> None:
@@ -183,12 +176,10 @@ class RateControl:
             dt: time since the previous step (s, > 0).
             landed: when true the integral is held (PX4: landed or maybe-landed).
         """
-        w = _vector(rate, "rate (rad/s)")
-        w_sp = _vector(rate_sp, "rate setpoint (rad/s)")
-        acc = _vector(angular_accel, "angular acceleration (rad/s^2)")
-        h = float(dt)
-        if not math.isfinite(h) or h <= 0.0:
-            raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+        w = finite_vector(rate, "rate (rad/s)")
+        w_sp = finite_vector(rate_sp, "rate setpoint (rad/s)")
+        acc = finite_vector(angular_accel, "angular acceleration (rad/s^2)")
+        h = time_step(dt)
         error = w_sp - w
         torque = self._gain_p * error + self._rate_int - self._gain_d * acc + self._gain_ff * w_sp
         if not landed:

@@ -26,7 +26,8 @@ Writes ``OUT/link_faults.json`` (one record per flight) and ``OUT/link_faults.md
 
 The module is also the harness the reliability tests and ``scripts/soak.py`` use:
 :class:`MavWatch` (a GCS-side observer of a vehicle), :func:`start_companion`,
-:func:`fly_through_proxy`, :func:`read_state_log`.
+:func:`fly_through_proxy`, :func:`read_state_log`; and ``tests/test_fuzz_vehicle.py``
+its reader loop and poll (:func:`receive_messages`, :func:`wait_until`).
 """
 
 from __future__ import annotations
@@ -119,6 +120,44 @@ def kill9(p: subprocess.Popen) -> None:
     p.wait(timeout=5.0)
 
 
+# -- receiving MAVLink on a plain UDP socket -------------------------------------------------------
+
+def receive_messages(sock: socket.socket, rx: M.MAVLink, stop: threading.Event,
+                     on_messages: Callable[[list[Any]], None]) -> None:
+    """Reader thread body: each datagram on ``sock`` parsed by ``rx`` into ``on_messages(msgs)``, until ``stop``.
+
+    ``sock`` needs a timeout (it is how ``stop`` is seen). Every datagram is parsed from a
+    clean parser state, so a broken frame cannot swallow the next datagram's; one that
+    makes pymavlink raise is dropped (a peer's bad bytes are a finding, not our crash).
+    Socket errors (an ICMP port unreachable after the peer went away) are skipped.
+    """
+    while not stop.is_set():
+        try:
+            data, _ = sock.recvfrom(65535)
+        except socket.timeout:
+            continue
+        except OSError:
+            if stop.is_set():
+                return
+            continue
+        rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
+        try:
+            msgs = rx.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001
+            continue
+        on_messages(msgs)
+
+
+def wait_until(pred: Callable[[], Any], timeout: float, step: float = 0.05) -> bool:
+    """Poll ``pred`` every ``step`` s for up to ``timeout`` s (wall clock); whether it came true."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())
+
+
 # -- a GCS-side observer -------------------------------------------------------------------------
 
 @dataclass
@@ -206,25 +245,13 @@ class MavWatch:
             self._stop.wait(1.0)
 
     def _read(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, _ = self.sock.recvfrom(65535)
-            except socket.timeout:
-                continue
-            except OSError:
-                if self._stop.is_set():
-                    return
-                continue
-            rx = self._rx
-            rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
-            try:
-                msgs = rx.parse_buffer(data) or []
-            except Exception:  # noqa: BLE001
-                continue
-            with self.lock:
-                for m in msgs:
-                    if m.get_srcSystem() == self.sysid and m.get_srcComponent() == 1:
-                        self._on(m, time.monotonic())
+        receive_messages(self.sock, self._rx, self._stop, self._on_datagram)
+
+    def _on_datagram(self, msgs: list[Any]) -> None:
+        with self.lock:
+            for m in msgs:
+                if m.get_srcSystem() == self.sysid and m.get_srcComponent() == 1:
+                    self._on(m, time.monotonic())
 
     def _finite(self, name: str, vals: Sequence[float]) -> None:
         self.state_msgs += 1
@@ -289,12 +316,7 @@ class MavWatch:
             return [c for c in self.changes if c.wall >= wall]
 
     def wait(self, pred: Callable[[], bool], timeout: float, step: float = 0.05) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if pred():
-                return True
-            time.sleep(step)
-        return bool(pred())
+        return wait_until(pred, timeout, step)
 
 
 # -- the vehicle's state log ----------------------------------------------------------------------

@@ -35,12 +35,10 @@ Exit status: 0 after SIGINT/SIGTERM or ``--duration``; 2 for wrong options
 from __future__ import annotations
 
 import argparse
-import difflib
 import errno
 import ipaddress
 import logging
 import math
-import re
 import signal
 import socket
 import sys
@@ -48,8 +46,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from mavsign import KeyFileError, SigningKey, load_key
 from mixer.airframe import AirframeError, default_airframe_path, load_airframe
+from scenario.cli_options import (
+    HintingParser,
+    add_signing_key_option,
+    check_rerun_spec,
+    load_signing_key,
+    positive_float,
+)
 from sim_bridge.geo import DEFAULT_HOME, GeoReference
 from sim_bridge.params import default_table
 from sim_bridge.server import ServerConfig, SimServer
@@ -64,59 +68,24 @@ class UsageError(Exception):
     """A wrong option; the message says which and why."""
 
 
-def did_you_mean(message: str, option_strings: Sequence[str]) -> str:
-    """``message`` of an argparse error with a did-you-mean hint for an unknown option or a wrong choice."""
-    m = re.match(r"unrecognized arguments: (.*)", message)
-    if m:
-        hints = []
-        for tok in m.group(1).split():
-            name = tok.split("=", 1)[0]
-            if name.startswith("-"):
-                close = difflib.get_close_matches(name, option_strings, n=1, cutoff=0.6)
-                if close:
-                    hints.append(f"{name}: did you mean {close[0]}?")
-        return message + ("; " + "; ".join(hints) if hints else "") + " (see --help for the options)"
-    m = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
-    if m:
-        close = difflib.get_close_matches(m.group(1), re.findall(r"'([^']*)'", m.group(2)), n=1, cutoff=0.5)
-        if close:
-            return message + f" (did you mean {close[0]!r}?)"
-    return message
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with did-you-mean hints in its one-line error (exit 2)."""
-
-    def error(self, message: str) -> Any:  # noqa: D102
-        opts = [o for a in self._actions for o in a.option_strings if o.startswith("--")]
-        super().error(did_you_mean(message, opts))
-
-
-def _positive(kind: str) -> Any:
-    def parse(text: str) -> float:
+def _ip_of(host: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address | None:
+    """``host`` as an address: itself if it is one, else the IPv4 address its name resolves to; None if it does not."""
+    try:
+        return ipaddress.ip_address(host)
+    except ValueError:
         try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (v > 0.0 and math.isfinite(v)):
-            raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-        return v
-
-    return parse
+            return ipaddress.ip_address(socket.gethostbyname(host))
+        except (OSError, ValueError):  # ValueError: UnicodeError of an odd name, a NUL in it
+            return None
 
 
 def _address(text: str) -> str:
     """An IPv4 address or a host name that resolves to one (--bind, --remote)."""
-    try:
-        addr = ipaddress.ip_address(text)
-    except ValueError:
-        try:
-            socket.gethostbyname(text)
-        except (OSError, UnicodeError):
-            raise argparse.ArgumentTypeError(
-                f"cannot resolve {text!r}; expected an IPv4 address or host name (e.g. 127.0.0.1, or 0.0.0.0 "
-                "for every interface)") from None
-        return text
+    addr = _ip_of(text)
+    if addr is None:
+        raise argparse.ArgumentTypeError(
+            f"cannot resolve {text!r}; expected an IPv4 address or host name (e.g. 127.0.0.1, or 0.0.0.0 "
+            "for every interface)")
     if addr.version != 4:
         raise argparse.ArgumentTypeError(f"{text!r} is IPv6; expected an IPv4 address (PX4 SITL links are IPv4)")
     return text
@@ -178,7 +147,7 @@ def _motor_fault(text: str) -> tuple[int, str, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = HintingParser(  # did-you-mean hints in its one-line error, exit 2
         prog="sim-bridge",
         description="Simulated PX4 SITL quadrotor over MAVLink 2/UDP (ports as PX4 SITL instance N).",
         epilog="Ports: offboard link 14580+N -> 14540+N, GCS link 18570+N -> 14550; sysid N+1, compid 1.",
@@ -186,17 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instance", "-i", type=_instance, default=0, help="PX4 SITL instance number (default 0)")
     p.add_argument("--bind", type=_address, default="127.0.0.1", metavar="ADDR",
                    help="local address of both links (default 127.0.0.1; 0.0.0.0 for every interface)")
-    p.add_argument("--signing-key", metavar="PATH",
-                   help="MAVLink 2 signing key file (64 hex digits, or PX4's 40-byte mavlink-signing-key.bin; "
-                        "'python -m mavsign keygen PATH' writes one): sign everything, ignore unsigned, wrongly "
-                        "signed and replayed messages")
+    add_signing_key_option(p, "sign everything, ignore unsigned, wrongly signed and replayed messages")
     p.add_argument("--remote", type=_address, default=None, metavar="ADDR",
                    help="address to send to before a client speaks (default: the bind address, or 127.0.0.1)")
     p.add_argument("--scenario", metavar="NAME|PATH", help="scenario (bundled name or TOML file), e.g. paper-helix")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="scenario override, repeatable (e.g. plant.integrator=\\\"lgvi\\\")")
     p.add_argument("--airframe", metavar="PATH|NAME", help="airframe TOML file or bundled name (default quad_x)")
-    p.add_argument("--physics-rate", type=_positive("--physics-rate"), metavar="HZ", help="physics rate (default 250)")
+    p.add_argument("--physics-rate", type=positive_float, metavar="HZ", help="physics rate (default 250)")
     p.add_argument("--motor-lag", type=_non_negative, metavar="S", help="rotor time constant (s), 0 for none")
     p.add_argument("--integrator", choices=INTEGRATORS, help="rotation integrator (default paper)")
     p.add_argument("--actuation", choices=ACTUATIONS,
@@ -207,9 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
     timing = p.add_mutually_exclusive_group()
     timing.add_argument("--lockstep", action="store_true", help="lockstep protocol (docs/CONTRACTS.md)")
     timing.add_argument("--realtime", action="store_true", help="real time on the wall clock (default)")
-    p.add_argument("--speed", type=_positive("--speed"), default=1.0, metavar="X",
+    p.add_argument("--speed", type=positive_float, default=1.0, metavar="X",
                    help="simulated seconds per wall second (real time and lockstep free run; default 1)")
-    p.add_argument("--lockstep-timeout", type=_positive("--lockstep-timeout"), default=1.0, metavar="S",
+    p.add_argument("--lockstep-timeout", type=positive_float, default=1.0, metavar="S",
                    help="wall seconds without a stamped setpoint before lockstep runs free (default 1)")
     p.add_argument("--home", type=_home, default=GeoReference(*DEFAULT_HOME), metavar="LAT,LON,ALT",
                    help="home / origin of the local frame (default PX4 SITL's Zurich home)")
@@ -217,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun", default="off", metavar="SPEC",
                    help="flightview sink spec for the ground truth (off, spawn, serve, save:PATH, connect, auto)")
     p.add_argument("--recording-id", metavar="ID", help="rerun recording id (shared with the companion)")
-    p.add_argument("--duration", type=_positive("--duration"), metavar="S",
+    p.add_argument("--duration", type=positive_float, metavar="S",
                    help="stop after this much simulated time (s)")
     p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"),
                    help="log level on stderr (default warning)")
@@ -297,27 +263,13 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
 
 def is_loopback(host: str) -> bool:
     """Whether ``host`` (an address or a name) is this machine's loopback only; wildcards are not."""
-    try:
-        addr = ipaddress.ip_address(host)
-    except ValueError:
-        try:
-            addr = ipaddress.ip_address(socket.gethostbyname(host))
-        except (OSError, ValueError):
-            return False  # cannot tell: warn (binding will fail with its own message anyway)
-    return addr.is_loopback
+    addr = _ip_of(host)
+    # None: cannot tell, so warn (binding will fail with its own message anyway).
+    return addr is not None and addr.is_loopback
 
 
-def load_signing_key(path: str | None) -> SigningKey | None:
-    """The ``--signing-key`` file, validated (UsageError names the file and the format)."""
-    if path is None:
-        return None
-    try:
-        key = load_key(path)
-    except KeyFileError as err:
-        raise UsageError(f"--signing-key: {err}") from None
-    for w in key.warnings:
-        print(f"sim-bridge: warning: --signing-key: {w}", file=sys.stderr)
-    return key
+def _warn(text: str) -> None:
+    print(f"sim-bridge: warning: {text}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -326,13 +278,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="sim-bridge: %(levelname)s %(name)s: %(message)s")
     try:
         if args.rerun != "off":
-            from flightview.sinks import SinkSpecError, parse_sink_spec
-
-            try:
-                parse_sink_spec(args.rerun)
-            except SinkSpecError as err:
-                raise UsageError(f"--rerun: {err}") from None
-        signing = load_signing_key(args.signing_key)
+            check_rerun_spec(args.rerun, UsageError)
+        signing = load_signing_key(args.signing_key, UsageError, _warn)
         sim = build_simulation(args)
         cfg = ServerConfig(
             instance=args.instance, bind=args.bind, remote=args.remote, lockstep=args.lockstep,

@@ -14,7 +14,6 @@ import socket
 import subprocess
 import time
 import urllib.request
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +32,10 @@ from flightview import (
 )
 from flightview import entities as E
 from flightview.blueprint import EVENTS_VIEW_NAME, PLOT_VIEWS, VIEW_3D_NAME
-from flightview.sinks import DEFAULT_AUTO_SAVE, DEFAULT_CONNECT_URL, check_port_free, find_rerun_executable
+from flightview.sinks import DEFAULT_AUTO_SAVE, DEFAULT_CONNECT_URL, check_port_free
 
-RERUN = find_rerun_executable()
+from _helpers_rerun import RERUN, blueprint_views, column, events, quat_yaw, read_rrd, rrd_verify
+
 H = 0.01  # s, sample period (100 Hz)
 T_END = 10.0  # s
 N = int(round(T_END / H))
@@ -44,10 +44,6 @@ W = 2 * math.pi / 10.0
 
 
 # --- the synthetic flight -------------------------------------------------------------
-
-
-def quat_yaw(psi: float) -> np.ndarray:
-    return np.array([math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)])
 
 
 def helix_samples() -> tuple[list[VehicleSample], list[ControlSample]]:
@@ -95,68 +91,6 @@ def fly(vehicle: FlightRecorder, companion: FlightRecorder, paced_batches: int =
             companion.event(text, level)  # default time: the last recorded sample's
         if (k + 1) % chunk == 0:
             time.sleep(0.05)
-
-
-# --- reading recordings back ------------------------------------------------------------
-
-
-def read_rrd(path: Path) -> dict:
-    """Rows, sim_time range and chunks per entity (temporal), static entities, stores."""
-    from rerun.chunk import RrdReader
-
-    reader = RrdReader(path)
-    rows: dict[str, int] = defaultdict(int)
-    t_min: dict[str, float] = {}
-    t_max: dict[str, float] = {}
-    static: set[str] = set()
-    batches: dict[str, list] = defaultdict(list)
-    for chunk in reader.stream().collect().stream():
-        ent = chunk.entity_path
-        if chunk.is_static:
-            static.add(ent)
-            continue
-        rb = chunk.to_record_batch()
-        batches[ent].append(rb)
-        rows[ent] += chunk.num_rows
-        if E.TIMELINE in rb.schema.names:
-            ts = np.array(rb.column(E.TIMELINE).cast("int64").to_numpy()) / 1e9
-            t_min[ent] = min(t_min.get(ent, math.inf), float(ts.min()))
-            t_max[ent] = max(t_max.get(ent, -math.inf), float(ts.max()))
-    return {
-        "reader": reader, "rows": dict(rows), "t_min": t_min, "t_max": t_max, "static": static,
-        "batches": batches, "recordings": reader.recordings(), "blueprints": reader.blueprints(),
-    }
-
-
-def column(data: dict, entity: str, component: str) -> tuple[np.ndarray, list]:
-    """(sim times (s), values) of one component, sorted by time."""
-    ts, vals = [], []
-    for rb in data["batches"]["/" + entity]:
-        if component not in rb.schema.names:
-            continue
-        ts.extend(np.array(rb.column(E.TIMELINE).cast("int64").to_numpy()) / 1e9)
-        vals.extend(rb.column(component).to_pylist())
-    order = np.argsort(ts, kind="stable")
-    return np.asarray(ts)[order], [vals[i] for i in order]
-
-
-def blueprint_views(reader) -> dict[str, tuple[str, str]]:
-    """Blueprint view display name -> (class, origin)."""
-    (bp,) = reader.blueprints()
-    out = {}
-    for chunk in reader.stream(store=bp).collect().stream():
-        rb = chunk.to_record_batch()
-        if "ViewBlueprint:display_name" in rb.schema.names:
-            name = rb.column("ViewBlueprint:display_name").to_pylist()[0][0]
-            cls = rb.column("ViewBlueprint:class_identifier").to_pylist()[0][0]
-            origin = rb.column("ViewBlueprint:space_origin").to_pylist()[0][0]
-            out[name] = (cls, origin)
-    return out
-
-
-def rrd_verify(*paths: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, RERUN_APP_ONLY="true")
-    return subprocess.run([RERUN, "rrd", "verify", *map(str, paths)], capture_output=True, text=True, timeout=60, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -268,11 +202,9 @@ def test_paths_grow_as_contiguous_segments(saved_flight):
 
 
 def test_events_are_text_logs_with_levels_and_times(saved_flight):
-    d = saved_flight["companion"]
-    ts, text = column(d, E.events_path("companion"), "TextLog:text")
-    _, level = column(d, E.events_path("companion"), "TextLog:level")
-    assert [x[0] for x in text] == [e[1] for e in COMPANION_EVENTS]
-    assert [x[0] for x in level] == ["INFO", "INFO", "WARN"]  # WARNING normalised
+    ts, level, text = zip(*events(saved_flight["companion"], "companion"))
+    assert list(text) == [e[1] for e in COMPANION_EVENTS]
+    assert list(level) == ["INFO", "INFO", "WARN"]  # WARNING normalised
     np.testing.assert_allclose(ts, [e[0] for e in COMPANION_EVENTS], atol=1e-9)
 
 

@@ -11,14 +11,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
-
 import so3
 
 from flightview import ControlSample, FlightRecorder, VehicleSample
 from flightview import entities as E
-from flightview.blueprint import EVENTS_VIEW_NAME, PLOT_VIEWS, VIEW_3D_NAME
+from flightview.blueprint import PLOT_VIEWS, VIEW_3D_NAME
 from flightview.screenshot import HeadlessViewer, screenshot_recordings
+
+from _helpers_rerun import check_screenshot, colour_mask, quat_yaw
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "artifacts" / "flightview"
@@ -28,10 +28,6 @@ H = 0.01
 
 def desired(t: float) -> np.ndarray:
     return np.array([math.cos(W * t), math.sin(W * t), -2.0 - 0.2 * t])
-
-
-def quat_yaw(psi: float) -> np.ndarray:
-    return np.array([math.cos(psi / 2), 0.0, 0.0, math.sin(psi / 2)])
 
 
 def fly(vehicle: FlightRecorder, companion: FlightRecorder, seconds: float = 10.0) -> None:
@@ -65,10 +61,6 @@ def record_flight(out: Path) -> list[Path]:
     return [out / "vehicle.rrd", out / "companion.rrd"]
 
 
-def colour_mask(img: np.ndarray, rgb: tuple[int, int, int], tol: int = 40) -> np.ndarray:
-    return np.all(np.abs(img[..., :3].astype(int) - np.array(rgb)) < tol, axis=-1)
-
-
 def test_headless_viewer_shows_the_flight_without_view_errors(tmp_path):
     files = record_flight(tmp_path)
     png = ARTIFACTS / "flight.png"
@@ -79,18 +71,9 @@ def test_headless_viewer_shows_the_flight_without_view_errors(tmp_path):
     assert res.timeline_range_s == (0.0, 9.99)
     assert res.viewer_version == "0.41.0"
 
-    # Every view of our blueprint is there, visible, and reports nothing wrong.
-    names = {v.name for v in res.views}
-    assert names == {VIEW_3D_NAME, EVENTS_VIEW_NAME, *(n for n, _ in PLOT_VIEWS)}
-    assert all(v.visible for v in res.views)
-    assert res.view_problems == []
-    assert not [line for line in res.log_problems if line.startswith("ERROR")], res.log_problems
-
-    full = np.asarray(Image.open(png).convert("RGB"))
-    assert full.shape == (1080, 1920, 3)
-    view3d = np.asarray(Image.open(res.view_pngs[VIEW_3D_NAME]).convert("RGB"))
+    # Every view of our blueprint is there, visible, and reports nothing wrong; a full-HD window.
+    view3d = check_screenshot(res, png)
     h, w = view3d.shape[:2]
-    assert w > 700 and h > 500  # the 3D view is the large one
     # The desired path (cyan): a whole turn of the helix, i.e. every past segment is drawn,
     # not only the last one (the blueprint's visible-time-range override on the paths).
     ys, xs = np.nonzero(colour_mask(view3d, E.C_DESIRED[:3]))

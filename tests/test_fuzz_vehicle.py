@@ -49,6 +49,8 @@ from hypothesis import strategies as st
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
+from link_fault_study import receive_messages, wait_until  # noqa: E402  (scripts/, on the path: conftest.py)
+
 # Sizes (each port gets all of them). Override with FUZZ_SCALE=0.1 for a quick look.
 _SCALE = float(os.environ.get("FUZZ_SCALE", "1.0"))
 BATCH = 1000
@@ -346,33 +348,20 @@ class FuzzPort:
         self._th.start()
 
     def _read(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, _ = self.sock.recvfrom(65535)
-            except socket.timeout:
-                continue
-            except OSError:
-                if self._stop.is_set():
-                    return
-                continue
-            self._rx.buf = bytearray()
-            self._rx.buf_index = 0
-            self._rx.expected_length = M.HEADER_LEN_V1 + 2
-            try:
-                msgs = self._rx.parse_buffer(data) or []
-            except Exception:  # noqa: BLE001 - a peer's bad bytes are a finding, not our crash
-                continue
-            now = time.monotonic()
-            with self._lock:
-                for m in msgs:
-                    if m.get_type() in ("BAD_DATA", "UNKNOWN"):
-                        continue
-                    self.watch.messages += 1
-                    if (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.peer_sysid
-                            and m.get_srcComponent() == self.peer_compid):  # fmt: skip
-                        self.watch.heartbeats.append(now)
-                        self.watch.last_heartbeat = (m.base_mode, m.custom_mode)
-                    self.check(m, self.watch)
+        receive_messages(self.sock, self._rx, self._stop, self._on_datagram)
+
+    def _on_datagram(self, msgs: list[object]) -> None:
+        now = time.monotonic()
+        with self._lock:
+            for m in msgs:
+                if m.get_type() in ("BAD_DATA", "UNKNOWN"):
+                    continue
+                self.watch.messages += 1
+                if (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.peer_sysid
+                        and m.get_srcComponent() == self.peer_compid):  # fmt: skip
+                    self.watch.heartbeats.append(now)
+                    self.watch.last_heartbeat = (m.base_mode, m.custom_mode)
+                self.check(m, self.watch)
 
     def send(self, data: bytes) -> None:
         try:
@@ -454,13 +443,7 @@ def blast(ports: Sequence[FuzzPort], datagrams_per_port: Callable[[int], list[by
 
 # -- the vehicle under fuzz ----------------------------------------------------------------------
 
-def _wait_for(pred: Callable[[], bool], timeout: float, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
+_wait_for = wait_until  # the name test_fuzz_companion.py imports
 
 
 def command(port: FuzzPort, sysid: int, cmd: int, *params: float) -> None:

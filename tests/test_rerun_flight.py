@@ -20,12 +20,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import subprocess
 import sys
 import time
-from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -33,14 +31,22 @@ import pytest
 
 from flightview import entities as E
 from flightview.blueprint import EVENTS_VIEW_NAME, PLOT_VIEWS, VIEW_3D_NAME
-from flightview.sinks import find_rerun_executable
+
+from _helpers_rerun import (  # noqa: F401  (events, read_rrd, rrd_verify: test_demo.py imports them from here)
+    blueprint_views,
+    check_screenshot,
+    colour_mask,
+    column,
+    events,
+    read_rrd,
+    rrd_verify,
+)
 
 pytestmark = pytest.mark.sitl
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "artifacts" / "flightview"
 COMPANION = Path(sys.executable).parent / "companion"
-RERUN = find_rerun_executable()
 POSE_HZ = 30.0  # FlightRecorder's default pose rate
 DT = 0.01  # paper-helix: control.rate 100 Hz = the physics step
 VEHICLE_DT = 0.02  # sim-bridge records its ground truth at 50 Hz (RERUN_RATE_HZ)
@@ -54,72 +60,7 @@ CONTROL_SERIES = (
 VEHICLE_SERIES = (E.PLOT_BODY_RATE, E.PLOT_VELOCITY, E.PLOT_MOTOR_ACTUAL)
 
 
-# --- reading recordings back (shared with test_demo.py) -------------------------------------
-
-
-def read_rrd(path: Path) -> dict:
-    """Per temporal entity: sorted sim times (s) and the record batches; static entities;
-    recordings and blueprints of the file."""
-    from rerun.chunk import RrdReader
-
-    reader = RrdReader(path)
-    times: dict[str, list[float]] = defaultdict(list)
-    batches: dict[str, list] = defaultdict(list)
-    static: set[str] = set()
-    for chunk in reader.stream().collect().stream():
-        ent = chunk.entity_path
-        if chunk.is_static:
-            static.add(ent)
-            continue
-        rb = chunk.to_record_batch()
-        batches[ent].append(rb)
-        times[ent].extend(np.array(rb.column(E.TIMELINE).cast("int64").to_numpy()) / 1e9)
-    return {
-        "reader": reader,
-        "times": {k: np.sort(np.asarray(v)) for k, v in times.items()},
-        "rows": {k: len(v) for k, v in times.items()},
-        "batches": batches,
-        "static": static,
-        "recordings": reader.recordings(),
-        "blueprints": reader.blueprints(),
-    }
-
-
-def column(data: dict, entity: str, component: str) -> tuple[np.ndarray, list]:
-    """(sim times (s), values) of one component of ``entity``, in time order."""
-    ts, vals = [], []
-    for rb in data["batches"]["/" + entity]:
-        if component in rb.schema.names:
-            ts.extend(np.array(rb.column(E.TIMELINE).cast("int64").to_numpy()) / 1e9)
-            vals.extend(rb.column(component).to_pylist())
-    order = np.argsort(ts, kind="stable")
-    return np.asarray(ts)[order], [vals[i] for i in order]
-
-
-def events(data: dict, role: str) -> list[tuple[float, str, str]]:
-    """(t, level, text) of the ``events/<role>`` TextLog, in time order."""
-    ts, text = column(data, E.events_path(role), "TextLog:text")
-    _, level = column(data, E.events_path(role), "TextLog:level")
-    return [(float(t), lv[0], tx[0]) for t, lv, tx in zip(ts, level, text)]
-
-
-def blueprint_views(reader) -> dict[str, tuple[str, str]]:
-    """Blueprint view name -> (class, origin)."""
-    (bp,) = reader.blueprints()
-    out = {}
-    for chunk in reader.stream(store=bp).collect().stream():
-        rb = chunk.to_record_batch()
-        if "ViewBlueprint:display_name" in rb.schema.names:
-            out[rb.column("ViewBlueprint:display_name").to_pylist()[0][0]] = (
-                rb.column("ViewBlueprint:class_identifier").to_pylist()[0][0],
-                rb.column("ViewBlueprint:space_origin").to_pylist()[0][0],
-            )
-    return out
-
-
-def rrd_verify(*paths: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, RERUN_APP_ONLY="true")
-    return subprocess.run([RERUN, "rrd", "verify", *map(str, paths)], capture_output=True, text=True, timeout=120, env=env)
+# --- reading recordings back: _helpers_rerun (test_demo.py imports them from here) ---------------------
 
 
 def pose_bins(t: np.ndarray) -> int:
@@ -272,8 +213,6 @@ def test_events_armed_mode_changes_and_phases(flight):
 def test_headless_viewer_shows_the_real_flight(flight):
     """The native viewer (headless, lavapipe) opens both files as one flight: no view
     reports a problem, and the picture shows the vehicle, the ghost and both paths."""
-    from PIL import Image
-
     from flightview.screenshot import HeadlessViewer
 
     rep = flight["report"]
@@ -291,19 +230,11 @@ def test_headless_viewer_shows_the_real_flight(flight):
     t_end = max(t[-1] for role in ("companion", "vehicle") for t in flight[role]["times"].values())
     assert res.timeline_range_s[0] == pytest.approx(0.0, abs=1e-9)  # the first event
     assert res.timeline_range_s[1] == pytest.approx(t_end, abs=1e-9)  # the whole flight of both processes
-    assert {v.name for v in res.views} == {VIEW_3D_NAME, EVENTS_VIEW_NAME, *(n for n, _ in PLOT_VIEWS)}
-    assert all(v.visible for v in res.views)
-    assert res.view_problems == []
-    assert not [line for line in res.log_problems if line.startswith("ERROR")], res.log_problems
+    view3d = check_screenshot(res, png)
+    w = view3d.shape[1]
 
-    full = np.asarray(Image.open(png).convert("RGB"))
-    assert full.shape == (1080, 1920, 3)
-    view3d = np.asarray(Image.open(res.view_pngs[VIEW_3D_NAME]).convert("RGB"))
-    h, w = view3d.shape[:2]
-    assert w > 700 and h > 500
-
-    def pixels(rgb: tuple[int, ...], tol: int = 40) -> np.ndarray:
-        return np.all(np.abs(view3d.astype(int) - np.array(rgb[:3])) < tol, axis=-1)
+    def pixels(rgb: tuple[int, ...]) -> np.ndarray:
+        return colour_mask(view3d, rgb)
 
     ys, xs = np.nonzero(pixels(E.C_DESIRED))  # the desired path: takeoff and 0.4 turn of the helix
     assert len(xs) > 150 and xs.max() - xs.min() > 0.1 * w, len(xs)

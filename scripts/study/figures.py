@@ -39,6 +39,12 @@ def _save(fig: Any, path: Path) -> None:
     plt.close(fig)
 
 
+def _finish(fig: Any, path: Path, title: str) -> None:
+    """Every multi-panel figure's ending: its title over the panels, then the file written."""
+    fig.suptitle(title, fontsize=12)
+    _save(fig, path)
+
+
 def _floor(x: Array) -> Array:
     return np.maximum(np.asarray(x, dtype=float), FLOOR)
 
@@ -132,34 +138,40 @@ def fig_case(path: Path, res: Any, title: str, overlay: Any = None, overlay_labe
         ax.set_title(f"|tau| (N m), steady state (last {window:g} s, log: spikes)", fontsize=10)
     else:
         ax.set_ylim(0.0, 1.15 * float(np.max(tw)) + 1e-12)
-    fig.suptitle(title, fontsize=12)
-    _save(fig, path)
+    _finish(fig, path, title)
     return (f"{title}. Panels as the paper's Figs. 3-9: 3D path (up = -z), position and velocity error norms, "
             "thrust, the components of omega, the attitude error angle, |tau| (log scales where marked), "
             f"and |tau| over the metrics window.")  # fmt: skip
 
 
-def fig_pid_vs_pd(path: Path, pid: Any, pd: Any, window: float = 10.0) -> str:
-    """Paper Fig. 12 (attitude error norm of both) plus |omega|, |tau| and the position error of both."""
+def _flight_comparison(path: Path, flights: Sequence[tuple[Any, dict[str, Any]]], titles: Sequence[str],
+                       title: str, window: float) -> None:
+    """2 x 2 panels of ``flights`` (each a ``FlightResult`` and its line style): attitude error angle,
+    ``|omega|`` and position error against time (log), and ``|tau|`` over the metrics window (linear)."""
     fig, axs = plt.subplots(2, 2, figsize=(12, 7), gridspec_kw=dict(left=0.06, right=0.98, top=0.91, bottom=0.07, wspace=0.18, hspace=0.32))
-    for r, key in ((pd, "pd_dist"), (pid, "pid_dist")):
-        kw = dict(color=COLORS[key], lw=0.9, label=LABELS[key])
+    for r, kw in flights:
         axs[0, 0].plot(r.t, _floor(r.att_err_deg), **kw)
         axs[0, 1].plot(r.t, _floor(r.omega_err), **kw)
         axs[1, 0].plot(r.t, _floor(r.pos_err), **kw)
         sel = r.t >= r.duration - window - 1e-9
         axs[1, 1].plot(r.t[sel], np.linalg.norm(r.torque[sel], axis=1), **kw)
-    for ax, ttl in zip(axs.flat, ("attitude error angle (deg), log (Fig. 12)", "|omega| (rad/s), log (Figs. 7, 10)",
-                                  "position error |b - b_d| (m), log",
-                                  f"|tau| (N m), last {window:g} s, linear (Figs. 9, 11)")):  # fmt: skip
+    for ax, ttl, logy in zip(axs.flat, titles, (True, True, True, False)):
         ax.set_title(ttl, fontsize=10)
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    for ax in (axs[0, 0], axs[0, 1], axs[1, 0]):
-        ax.set_yscale("log")
-    fig.suptitle("Geometric PID against geometric PD under the disturbance (paper-helix)", fontsize=12)
-    _save(fig, path)
+        if logy:
+            ax.set_yscale("log")
+    _finish(fig, path, title)
+
+
+def fig_pid_vs_pd(path: Path, pid: Any, pd: Any, window: float = 10.0) -> str:
+    """Paper Fig. 12 (attitude error norm of both) plus |omega|, |tau| and the position error of both."""
+    flights = [(r, dict(color=COLORS[key], lw=0.9, label=LABELS[key])) for r, key in ((pd, "pd_dist"), (pid, "pid_dist"))]
+    titles = ("attitude error angle (deg), log (Fig. 12)", "|omega| (rad/s), log (Figs. 7, 10)",
+              "position error |b - b_d| (m), log", f"|tau| (N m), last {window:g} s, linear (Figs. 9, 11)")
+    _flight_comparison(path, flights, titles, "Geometric PID against geometric PD under the disturbance (paper-helix)",
+                       window)
     return ("PID (paper variant) against PD under D: attitude error (paper Fig. 12), |omega|, position error, "
             "and |tau| over the metrics window (linear).")
 
@@ -186,8 +198,7 @@ def fig_euler_seam(path: Path, unwrapped: Any, wrapped: Any, t0: float, span: fl
     for ax in axs:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="right")
-    fig.suptitle(f"Classic Euler PID at the yaw seam (psi_d crosses +-180 deg at t = {t0:.2f} s)", fontsize=12)
-    _save(fig, path)
+    _finish(fig, path, f"Classic Euler PID at the yaw seam (psi_d crosses +-180 deg at t = {t0:.2f} s)")
     return (f"The classic Euler PID where psi_d crosses +-180 deg (t = {t0:.2f} s): vehicle yaw and psi_d (angles "
             "unwrapped for plotting), |tau| (log) and attitude error, with (orange) and without (purple) wrapping of "
             "the yaw error in the law.")
@@ -216,8 +227,7 @@ def fig_freq_sweep(path: Path, fs: dict[str, Any], paper_omega: float = math.pi)
         ax.set_title(ttl + " (below 1: the PID is better)", fontsize=10)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
-    fig.suptitle("Disturbance frequency against the PID/PD ratio (paper-helix, steady state)", fontsize=12)
-    _save(fig, path)
+    _finish(fig, path, "Disturbance frequency against the PID/PD ratio (paper-helix, steady state)")
     return ("Steady-state PID/PD ratios of attitude and position RMS error against the disturbance's frequency, "
             "for the full D(t) and for its sinusoidal part alone (log-log; 1 = no advantage). Below 2 pi / 10 s = "
             "0.63 rad/s the 10 s metrics window holds less than one period of D, so those points depend on its phase.")
@@ -260,8 +270,7 @@ def fig_spin(path: Path, spin: dict[str, Any]) -> str:
         ax.set_title(f"{key} s (plant and control step)", fontsize=10)
         ax.grid(alpha=0.3, which="both")
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
-    fig.suptitle("Tracking a fast tumbling R_d(t): paper vs corrected variant, scenario and soft gains", fontsize=12)
-    _save(fig, path)
+    _finish(fig, path, "Tracking a fast tumbling R_d(t): paper vs corrected variant, scenario and soft gains")
     return ("Attitude loop alone (batch plant) tracking a tumble of increasing rate from 10 deg off, one panel per "
             "plant/control step: the largest error over the last 2 s (boxes: where each loses tracking); the dotted "
             "lines mark where the paper law's dV/dt bound stops guaranteeing a decrease.")
@@ -303,8 +312,7 @@ def fig_lyapunov(path: Path, runs: dict[str, Any], flight: dict[str, Any] | None
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("Lyapunov function of Theorem 1 along closed-loop runs (RK4, tumbling R_d)", fontsize=12)
-    _save(fig, path)
+    _finish(fig, path, "Lyapunov function of Theorem 1 along closed-loop runs (RK4, tumbling R_d)")
     return ("V and dV/dt along continuous-time runs from ~110 deg off a tumbling reference: the numerical "
             "derivative against the paper's (20) and against (20) plus the dropped term -F_I^T((J Omega) x omega) "
             "(log panels floored at 1e-9: V and the residuals reach the integration's round-off there).")
@@ -346,8 +354,7 @@ def fig_large_angle(path: Path, la: dict[str, Any]) -> str:
     axs[1].set_title(f"settling time, {la['n_axes']} axes x {len(angles)} angles per variant", fontsize=10)
     axs[1].grid(alpha=0.3)
     axs[1].legend(fontsize=7)
-    fig.suptitle("Almost-global convergence: initial attitude errors up to 180 deg (batch plant)", fontsize=12)
-    _save(fig, path)
+    _finish(fig, path, "Almost-global convergence: initial attitude errors up to 180 deg (batch plant)")
     return ("Regulation from rest at initial errors up to 180 deg: error curves (left, one random axis; red: exactly "
             "180 deg about the principal axes, the critical points of <K, I - Q>; floored at 1e-9 deg) and settling "
             "times of every run (right; the two variants offset by +-0.6 deg for visibility).")
@@ -377,32 +384,19 @@ def fig_integrators(path: Path, res: dict[str, Any]) -> str:
     axs[1, 1].set_ylabel("cost per step (microseconds, Python floats)")
     axs[1, 1].set_title("cost per step", fontsize=10)
     axs[1, 1].tick_params(axis="x", labelsize=8)
-    fig.suptitle("Torque-free tumbling body, Omega0 = (1, 2, 3) rad/s, h = 0.01 s, paper's J", fontsize=12)
-    _save(fig, path)
+    _finish(fig, path, "Torque-free tumbling body, Omega0 = (1, 2, 3) rad/s, h = 0.01 s, paper's J")
     return ("Integrators on a torque-free tumbling body (Omega0 = [1, 2, 3] rad/s, h = 0.01 s): energy, "
             "spatial angular momentum and orthogonality drift against time (log-log), and cost per step.")
 
 
 def fig_px4(path: Path, flights: dict[str, Any], window: float = 10.0) -> str:
     """Geometric PID (both variants) against the PX4-style cascade on paper-helix with D."""
-    fig, axs = plt.subplots(2, 2, figsize=(12, 7), gridspec_kw=dict(left=0.06, right=0.98, top=0.91, bottom=0.07, wspace=0.18, hspace=0.32))
-    for key, r in flights.items():
-        kw = dict(color=COLORS[key], lw=0.9, label=LABELS[key], ls="--" if key == "pid_corrected_dist" else "-")
-        axs[0, 0].plot(r.t, _floor(r.att_err_deg), **kw)
-        axs[0, 1].plot(r.t, _floor(r.omega_err), **kw)
-        axs[1, 0].plot(r.t, _floor(r.pos_err), **kw)
-        sel = r.t >= r.duration - window - 1e-9
-        axs[1, 1].plot(r.t[sel], np.linalg.norm(r.torque[sel], axis=1), **kw)
-    for ax, ttl, lg in zip(axs.flat, ("attitude error (deg), log", "|omega| (rad/s), log", "position error (m), log",
-                                      f"|tau| (N m), last {window:g} s"), (True, True, True, False)):  # fmt: skip
-        ax.set_title(ttl, fontsize=10)
-        ax.set_xlabel("t (s)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        if lg:
-            ax.set_yscale("log")
-    fig.suptitle("Geometric PID against the PX4-style cascade (same plant, reference, disturbance)", fontsize=12)
-    _save(fig, path)
+    styled = [(r, dict(color=COLORS[key], lw=0.9, label=LABELS[key], ls="--" if key == "pid_corrected_dist" else "-"))
+              for key, r in flights.items()]
+    titles = ("attitude error (deg), log", "|omega| (rad/s), log", "position error (m), log",
+              f"|tau| (N m), last {window:g} s")
+    _flight_comparison(path, styled, titles,
+                       "Geometric PID against the PX4-style cascade (same plant, reference, disturbance)", window)
     return ("Geometric PID (paper and corrected variants) against the PX4-style cascade (quaternion attitude P, "
             "body-rate PID, PX4 default gains) on paper-helix with D.")
 

@@ -10,7 +10,7 @@ chosen by comparisons of those values.
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 from study.claims import HOLDS
 
@@ -389,6 +389,24 @@ def _px4(m: dict[str, Any]) -> str:
             + " Caveat: the cascade runs PX4's default gains and has no angular-acceleration feed-forward.\n")  # fmt: skip
 
 
+#: The report after its set-up and verdicts, in order: a heading, the function that writes the text
+#: under it (None: a part heading alone) and the figures that follow that text (numbered in order).
+_SECTIONS: tuple[tuple[str, Callable[[dict[str, Any]], str] | None, tuple[str, ...]], ...] = (
+    ("## 1. The paper's simulations, as our runs\n", _case_table,
+     ("disturbance.png", "case_pid_dist.png", "case_pd_dist.png", "case_pid_nodist.png", "case_euler_pid.png")),
+    ("### PID against PD under the disturbance (C1-C5)\n", _pid_vs_pd, ("pid_vs_pd.png",)),
+    ("### PID with and without the disturbance (C6, C7)\n", _dist_vs_nodist, ()),
+    ("### The classic Euler-angle PID (C8, C9)\n", _euler, ("euler_seam.png",)),
+    ("## 2. Lemma 1 and the Lyapunov function (C10, C11, C13)\n", _lyapunov, ("lyapunov.png",)),
+    ("## 3. Beyond the paper\n", None, ()),
+    ("### Disturbance frequency (F3)\n", _freq, ("freq_sweep.png",)),
+    ("### Fast spin: the paper and corrected variants (F1)\n", _spin, ("spin.png",)),
+    ("### Almost-global convergence (C12)\n", _large_angle, ("large_angle.png",)),
+    ("### Integrators (C14, C15)\n", _integrators, ("integrators.png",)),
+    ("### Against the PX4-style cascade (F2)\n", _px4, ("px4_vs_pid.png",)),
+)
+
+
 def render(m: dict[str, Any], sc: Any) -> str:
     """The whole report (Markdown)."""
     n = iter(range(1, 100))
@@ -397,40 +415,13 @@ def render(m: dict[str, Any], sc: Any) -> str:
         _setup(m, sc),
         "## Verdicts\n",
         _verdict_table(m),
-        "## 1. The paper's simulations, as our runs\n",
-        _case_table(m),
-        _fig(m, "disturbance.png", next(n)),
-        _fig(m, "case_pid_dist.png", next(n)),
-        _fig(m, "case_pd_dist.png", next(n)),
-        _fig(m, "case_pid_nodist.png", next(n)),
-        _fig(m, "case_euler_pid.png", next(n)),
-        "### PID against PD under the disturbance (C1-C5)\n",
-        _pid_vs_pd(m),
-        _fig(m, "pid_vs_pd.png", next(n)),
-        "### PID with and without the disturbance (C6, C7)\n",
-        _dist_vs_nodist(m),
-        "### The classic Euler-angle PID (C8, C9)\n",
-        _euler(m),
-        _fig(m, "euler_seam.png", next(n)),
-        "## 2. Lemma 1 and the Lyapunov function (C10, C11, C13)\n",
-        _lyapunov(m),
-        _fig(m, "lyapunov.png", next(n)),
-        "## 3. Beyond the paper\n",
-        "### Disturbance frequency (F3)\n",
-        _freq(m),
-        _fig(m, "freq_sweep.png", next(n)),
-        "### Fast spin: the paper and corrected variants (F1)\n",
-        _spin(m),
-        _fig(m, "spin.png", next(n)),
-        "### Almost-global convergence (C12)\n",
-        _large_angle(m),
-        _fig(m, "large_angle.png", next(n)),
-        "### Integrators (C14, C15)\n",
-        _integrators(m),
-        _fig(m, "integrators.png", next(n)),
-        "### Against the PX4-style cascade (F2)\n",
-        _px4(m),
-        _fig(m, "px4_vs_pid.png", next(n)),
+    ]
+    for heading, body, figures in _SECTIONS:
+        parts.append(heading)
+        if body is not None:
+            parts.append(body(m))
+        parts += [_fig(m, name, next(n)) for name in figures]
+    parts += [
         "## 4. metrics.json\n",
         SCHEMA,
         "## 5. Reproduce\n",

@@ -26,6 +26,7 @@ PD, the classic Euler-angle PID and the PX4-style cascade) follows
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Protocol, runtime_checkable
 
@@ -122,21 +123,26 @@ def inertia_of(airframe: Any) -> Array:
     return j
 
 
+def _as_finite(x: ArrayLike, name: str, shape: tuple[int, ...], what: str) -> Array:
+    """``x`` as a finite float array of ``shape``; ``what`` names the expected value in the message."""
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected {what}, got {x!r}") from None
+    if a.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: non-finite entries {a.tolist()}")
+    return a
+
+
 def as_rotation(R: ArrayLike, name: str = "R") -> Array:
     """``R`` as a (3, 3) float array, checked for shape and finiteness (not orthogonality).
 
     Raises:
         ValueError: wrong shape or non-finite entries.
     """
-    try:
-        r = np.asarray(R, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected a 3x3 rotation matrix, got {R!r}") from None
-    if r.shape != (3, 3):
-        raise ValueError(f"{name}: expected shape (3, 3), got {r.shape}")
-    if not np.all(np.isfinite(r)):
-        raise ValueError(f"{name}: non-finite entries {r.tolist()}")
-    return r
+    return _as_finite(R, name, (3, 3), "a 3x3 rotation matrix")
 
 
 def as_vector3(x: ArrayLike, name: str) -> Array:
@@ -145,15 +151,22 @@ def as_vector3(x: ArrayLike, name: str) -> Array:
     Raises:
         ValueError: wrong shape or non-finite entries.
     """
-    try:
-        v = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected 3 numbers, got {x!r}") from None
-    if v.shape != (3,):
-        raise ValueError(f"{name}: expected shape (3,), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"{name}: non-finite entries {v.tolist()}")
-    return v
+    return _as_finite(x, name, (3,), "3 numbers")
+
+
+def attitude_error(R_d: ArrayLike, R: ArrayLike, Omega_d: ArrayLike, Omega: ArrayLike) -> tuple[Array, Array, float]:
+    """The paper's error quantities for diagnostics: ``(Q, omega, angle)``.
+
+    ``Q = R_d^T R`` (3, 3) (paper (3)), ``omega = Omega - Q^T Omega_d`` (3,) rad/s body
+    (paper (4)) and the rotation angle of ``Q`` (rad, in [0, pi], by ``atan2`` of its
+    sine and cosine: accurate near 0 and near pi). Unchecked inputs: the laws call it on
+    what their ``update`` already validated.
+    """
+    q = np.asarray(R_d, dtype=float).T @ np.asarray(R, dtype=float)
+    omega = np.asarray(Omega, dtype=float) - q.T @ np.asarray(Omega_d, dtype=float)
+    c = 0.5 * (q[0, 0] + q[1, 1] + q[2, 2] - 1.0)
+    s = 0.5 * math.hypot(q[2, 1] - q[1, 2], q[0, 2] - q[2, 0], q[1, 0] - q[0, 1])
+    return q, omega, math.atan2(s, c)
 
 
 def make_attitude_controller(control_cfg: Any, airframe: Any, name: str | None = None) -> AttitudeController:

@@ -64,20 +64,12 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from companion.control.attitude.base import AttitudeDiagnostics, as_rotation, as_vector3, inertia_of
+from companion.control.attitude.base import AttitudeDiagnostics, as_rotation, as_vector3, attitude_error, inertia_of
+from so3 import wrap_angle as _wrap
 
 Array = NDArray[np.float64]
 
 _COS_PITCH_MIN = 1e-6
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap(a: float) -> float:
-    """Angle (rad) wrapped to (-pi, pi]."""
-    w = math.fmod(a + math.pi, _TWO_PI)
-    if w <= 0.0:
-        w += _TWO_PI
-    return w - math.pi
 
 
 def _euler_and_rates(r: Sequence[Sequence[float]], w: Sequence[float]) -> tuple[float, float, float, float, float, float]:
@@ -247,14 +239,11 @@ class EulerPID:
         if self._last is None:
             return None
         (tau, e, tp, ti, td, eta, eta_d, r, rd, w, wd), integ, sat = self._last
-        q = np.array(rd).T @ np.array(r)
-        omega = np.array(w) - q.T @ np.array(wd)
-        c = 0.5 * (q[0, 0] + q[1, 1] + q[2, 2] - 1.0)
-        s = 0.5 * math.hypot(q[2, 1] - q[1, 2], q[0, 2] - q[2, 0], q[1, 0] - q[0, 1])
+        q, omega, angle = attitude_error(rd, r, wd, w)
         return AttitudeDiagnostics(
             controller=self.name,
             Q=q,
-            angle_error=math.atan2(s, c),
+            angle_error=angle,
             omega=omega,
             S_K=None,
             tau=np.array(tau),

@@ -16,13 +16,12 @@ N m body. ``dOmega_d`` is not used (PX4 has no angular-acceleration feed-forward
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.control.attitude.base import AttitudeDiagnostics
+from companion.control.attitude.base import AttitudeDiagnostics, attitude_error
 
 Array = NDArray[np.float64]
 
@@ -86,15 +85,12 @@ class Px4CascadeAttitude:
         if self._last is None:
             return None
         r, w, ref, tau, integ, rate_sp, u, sat = self._last
-        q = np.asarray(ref.R_d, dtype=float).T @ r
-        omega = w - q.T @ np.asarray(ref.Omega_d, dtype=float)
-        c = 0.5 * (q[0, 0] + q[1, 1] + q[2, 2] - 1.0)
-        s = 0.5 * math.hypot(q[2, 1] - q[1, 2], q[0, 2] - q[2, 0], q[1, 0] - q[0, 1])
+        q, omega, angle = attitude_error(ref.R_d, r, ref.Omega_d, w)
         held = bool(np.any(sat)) if not isinstance(sat, bool) else sat
         return AttitudeDiagnostics(
             controller=self.name,
             Q=q,
-            angle_error=math.atan2(s, c),
+            angle_error=angle,
             omega=omega,
             S_K=None,
             tau=tau,
