@@ -4,6 +4,7 @@
 Usage::
 
     .venv/bin/python scripts/bench.py [--json OUT] [--quick] [--only SECTIONS] [--markdown OUT.md]
+        [--vehicle-baseline DIR]
 
 Figures (one or more rows each; section numbers as in docs/benchmarks.md):
 
@@ -135,7 +136,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="short versions (about 1-2 minutes), rotorpy optional")
     ap.add_argument("--only", default=None, metavar="1,2,...", help="run only these sections (others: skipped rows)")
     ap.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 3 quick, 7 full)")
+    ap.add_argument("--vehicle-baseline", type=Path, default=None, metavar="DIR",
+                    help="a directory holding another sim_bridge package (e.g. a copy from before a change): "
+                         "figure 4 also flies it and this vehicle in turn and reports the ratio")
     ns = ap.parse_args(argv)
+    if ns.vehicle_baseline is not None:
+        if not (ns.vehicle_baseline / "sim_bridge" / "__init__.py").is_file():
+            ap.error(f"--vehicle-baseline {ns.vehicle_baseline}: no sim_bridge package there")
+        from bench_lib import sitl
+
+        sitl.VEHICLE_BASELINE = ns.vehicle_baseline.resolve()
     only = set(SECTIONS) if ns.only is None else {int(x) for x in ns.only.split(",") if x.strip()}
     machine = machine_info()
     log("machine: " + ", ".join(f"{k}={v}" for k, v in machine.items()))

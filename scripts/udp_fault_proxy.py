@@ -57,14 +57,15 @@ import sys
 import threading
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
-Address = tuple[str, int]
+sys.path.append(str(Path(__file__).resolve().parents[1]))  # run from a checkout: the vehicle's UDP helpers
+from sim_bridge.udp import Address, receive_datagrams, send_datagram  # noqa: E402
 
 UP = "up"  # client -> server
 DOWN = "down"  # server -> client
 DIRECTIONS = (UP, DOWN)
-_MAX_DATAGRAM = 65535
 
 
 @dataclass(frozen=True)
@@ -330,13 +331,7 @@ class FaultProxy:
 
     def _drain(self, sock: socket.socket) -> None:
         direction = DOWN if sock is self._server_sock else UP
-        for _ in range(512):
-            try:
-                data, addr = sock.recvfrom(_MAX_DATAGRAM)
-            except BlockingIOError:
-                return
-            except OSError:  # ECONNREFUSED from an earlier send to a closed port
-                continue
+        for data, addr in receive_datagrams(sock, 512):
             if self.learn_peers or (direction == DOWN and self.server_peer is None) or (
                     direction == UP and self.client_peer is None):  # fmt: skip
                 if direction == DOWN:
@@ -376,11 +371,10 @@ class FaultProxy:
         if peer is None:
             d.stats.send_errors += 1
             return
-        try:
-            sock.sendto(payload, peer)
+        if send_datagram(sock, payload, peer) is None:
             d.stats.delivered += 1
             d.stats.delay_sum_ms += d.faults.latency_ms + late_s * 1e3
-        except OSError:
+        else:
             d.stats.send_errors += 1
 
 

@@ -24,7 +24,9 @@ id      command                         behaviour
 179     DO_SET_HOME                     p1 1: here, else p5-p7 lat, lon, alt (a
                                         position off the globe, or an altitude outside
                                         -1 km..20 km: DENIED)
-511     SET_MESSAGE_INTERVAL            p1 message id, p2 interval us (-1 off, 0 default)
+511     SET_MESSAGE_INTERVAL            p1 message id, p2 interval us (-1 off, 0 default);
+                                        not finite or above 2^31-1 us: DENIED; in
+                                        lockstep an ODOMETRY tick above 1 s: DENIED
 510     GET_MESSAGE_INTERVAL            answers MESSAGE_INTERVAL
 512     REQUEST_MESSAGE                 p1 message id (AUTOPILOT_VERSION, HOME_POSITION
                                         and every stream)
@@ -70,6 +72,16 @@ by default) is read as a plain number. An unknown name gets a STATUSTEXT
 Also: TIMESYNC requests (``tc1 == 0``) are answered with simulated time in ns;
 PING requests are returned to their sender (PX4 ``handle_message_ping``);
 MISSION_REQUEST_LIST gets MISSION_COUNT 0 (no missions here).
+
+Bad input (docs/reliability.md, Vehicle S2, S3): a command whose handling raises is
+answered ``MAV_RESULT_FAILED`` (any other message: dropped), counted in
+``counters.handler_errors`` (SYS_STATUS ``errors_count4``) and logged with its
+traceback once, then one line per ``HANDLER_ERROR_LOG_PERIOD``. The STATUSTEXTs that
+answer input a client can repeat at will (refusals, unknown parameters) share one
+rate limit (:class:`~sim_bridge.notices.NoticeLimiter`, ``REFUSAL_NOTICE_BURST`` per
+``REFUSAL_NOTICE_PERIOD`` of wall time); the first one after held-back ones says
+``(+N suppressed)``. ``SIM_LS_DELAY`` (lockstep) hands set-points to the vehicle
+that many ticks late (:meth:`Endpoint.release_delayed`).
 """
 
 from __future__ import annotations
@@ -78,6 +90,7 @@ import logging
 import math
 import struct
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -88,6 +101,7 @@ from sim_bridge.link import Link
 from sim_bridge.lockstep import LockstepCoordinator, round_tick
 from sim_bridge.modes import MODE_FLAG_CUSTOM_MODE_ENABLED, Mode, Result, Severity
 from sim_bridge.navigator import yaw_of
+from sim_bridge.notices import NoticeLimiter
 from sim_bridge.params import MAV_PARAM_TYPE, ParamError, decode_bytewise, encode_bytewise
 from sim_bridge.setpoints import AttitudeSetpoint, MotorSetpoint, PositionSetpoint, RateSetpoint, Setpoint
 from sim_bridge.sim import MotorFault, Simulation
@@ -98,6 +112,15 @@ M = mavlink2
 log = logging.getLogger(__name__)
 
 INT32_MAX = 2**31 - 1
+# Refused commands and parameters: at most this many STATUSTEXTs per period of wall time
+# (docs/reliability.md S3); a text after some were held back names their number.
+REFUSAL_NOTICE_PERIOD = 1.0  # s
+REFUSAL_NOTICE_BURST = 5
+# A handler that raised: logged with its traceback the first time, then one line per period.
+HANDLER_ERROR_LOG_PERIOD = 10.0  # s, wall clock
+# Longest lockstep tick a client may ask for (us): one set-point steps a whole tick inside
+# its handler, so a tick of minutes would stall the vehicle (no heartbeats) that long.
+MAX_LOCKSTEP_TICK_US = 1_000_000
 # Takeoff and reposition targets farther than this from the origin are refused (m).
 MAX_TARGET_DISTANCE = 1.0e5
 
@@ -135,6 +158,8 @@ class EndpointCounters:
     params_rejected: int = 0
     params_unknown: int = 0
     statustexts: int = 0
+    statustexts_suppressed: int = 0
+    handler_errors: int = 0
 
 
 def _rz(yaw: float) -> np.ndarray:
@@ -174,7 +199,10 @@ class Endpoint:
         # vehicle's recording holds all of them (notices, lockstep, signing, params).
         self.on_statustext: Callable[[int, str], None] | None = None
         self._statustext_id = 0
+        self._refusals = NoticeLimiter(REFUSAL_NOTICE_PERIOD, REFUSAL_NOTICE_BURST)
+        self._handler_error_log = NoticeLimiter(HANDLER_ERROR_LOG_PERIOD)
         self._last_thrust: float | None = None
+        self._delayed: deque[tuple[int, Setpoint | str]] = deque()  # (lockstep tick due, set-point)
         self._handlers: dict[str, Callable[[mavlink2.MAVLink_message, Link], None]] = {
             "COMMAND_LONG": self._command_long,
             "COMMAND_INT": self._command_int,
@@ -194,7 +222,7 @@ class Endpoint:
     # -- plumbing -------------------------------------------------------------------------
 
     def handle(self, msg: mavlink2.MAVLink_message, link: Link) -> None:
-        """Dispatch one received message; never raises for bad content."""
+        """Dispatch one received message; never raises (a handler error is counted and logged)."""
         handler = self._handlers.get(msg.get_type())
         if handler is None:
             if msg.get_type() not in ("HEARTBEAT", "COMMAND_ACK"):
@@ -202,21 +230,41 @@ class Endpoint:
             return
         try:
             handler(msg, link)
-        except (ValueError, TypeError, OverflowError, struct.error) as err:
-            # A message whose content our handlers cannot use; count it and go on.
-            log.warning("%s from %s: %s", msg.get_type(), link.name, err)
-            self.sim.vehicle.counters.commands_rejected += 1
-        except Exception:  # a bug must not take the vehicle down; say so loudly
-            log.exception("handling %s from %s failed", msg.get_type(), link.name)
-            self.sim.vehicle.counters.commands_rejected += 1
+        except Exception as err:  # content a handler cannot use, or a bug: the vehicle keeps running
+            self._handler_failed(msg.get_type(), link, err)
+
+    def _handler_failed(self, what: str, link: Link, err: BaseException) -> None:
+        """Count a handler that raised; log its traceback once, then a count per HANDLER_ERROR_LOG_PERIOD."""
+        c = self.counters
+        c.handler_errors += 1
+        held = self._handler_error_log.admit(self.wall())
+        if held is None:
+            return
+        if c.handler_errors == 1:
+            log.error("handling %s from the %s link failed", what, link.name, exc_info=err)
+        else:
+            log.error("handling %s from the %s link failed: %s: %s (%d handler errors so far)", what, link.name,
+                      type(err).__name__, err, c.handler_errors)  # fmt: skip
 
     def broadcast(self, msg: mavlink2.MAVLink_message) -> None:
         """Send ``msg`` on every link."""
         for lk in self.links:
             lk.send(msg)
 
-    def statustext(self, severity: int, text: str) -> None:
-        """STATUSTEXT on every link (chunked beyond 50 characters)."""
+    def statustext(self, severity: int, text: str, limited: bool = False) -> None:
+        """STATUSTEXT on every link (chunked beyond 50 characters).
+
+        ``limited``: an answer to input a client can repeat at will (why it was refused,
+        mostly); such texts share one rate limit (``REFUSAL_NOTICE_BURST`` per
+        ``REFUSAL_NOTICE_PERIOD`` of wall time); the first one let through after some were
+        held back ends with ``(+N suppressed)``.
+        """
+        if limited:
+            annotated = self._refusals.annotate(text, self.wall())
+            if annotated is None:
+                self.counters.statustexts_suppressed += 1
+                return
+            text = annotated
         self._statustext_id = self._statustext_id % 65535 + 1
         for m in statustext_messages(int(severity), text, self._statustext_id):
             self.broadcast(m)
@@ -229,7 +277,7 @@ class Endpoint:
         """Send the vehicle's pending notices; returns them as ``(severity, text)``."""
         out = []
         for n in self.sim.vehicle.drain_notices():
-            self.statustext(int(n.severity), n.text)
+            self.statustext(int(n.severity), n.text, limited=n.limited)
             out.append((n.severity, n.text))
         return out
 
@@ -248,7 +296,7 @@ class Endpoint:
             self.counters.commands_other_target += 1
             return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        result = self._command(link, msg.command, p, None, msg)
+        result = self._run_command(link, msg.command, p, None, msg)
         log.debug("COMMAND_LONG %d %s from %d/%d on %s: %s", msg.command, p, msg.get_srcSystem(),
                   msg.get_srcComponent(), link.name, result.name)  # fmt: skip
         self._ack(link, msg, msg.command, result)
@@ -258,7 +306,7 @@ class Endpoint:
             self.counters.commands_other_target += 1
             return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        result = self._command(link, msg.command, p, msg.frame, msg)
+        result = self._run_command(link, msg.command, p, msg.frame, msg)
         log.debug("COMMAND_INT %d %s frame %d from %d/%d on %s: %s", msg.command, p, msg.frame,
                   msg.get_srcSystem(), msg.get_srcComponent(), link.name, result.name)  # fmt: skip
         self._ack(link, msg, msg.command, result)
@@ -271,8 +319,19 @@ class Endpoint:
         main = (msg.custom_mode >> 16) & 0xFF
         sub = (msg.custom_mode >> 24) & 0xFF
         p = (float(msg.base_mode), float(main), float(sub), 0.0, 0.0, 0.0, 0.0)
-        result = self._command(link, M.MAV_CMD_DO_SET_MODE, p, None, msg)
+        result = self._run_command(link, M.MAV_CMD_DO_SET_MODE, p, None, msg)
         self._ack(link, msg, M.MAV_CMD_DO_SET_MODE, result)
+
+    def _run_command(self, link: Link, command: int, p: tuple[float, ...], frame: int | None,
+                     msg: mavlink2.MAVLink_message) -> Result:  # fmt: skip
+        """:meth:`_command`, but a command whose handling raised is answered ``MAV_RESULT_FAILED``
+        (MAVLink: "valid, but execution has failed"), so the client gets its COMMAND_ACK."""
+        try:
+            return self._command(link, command, p, frame, msg)
+        except Exception as err:
+            self._handler_failed(f"command {command}", link, err)
+            self.statustext(Severity.ERROR, f"Command {command} failed: internal error", limited=True)
+            return Result.FAILED
 
     def _command(self, link: Link, command: int, p: tuple[float, ...], frame: int | None,
                  msg: mavlink2.MAVLink_message) -> Result:  # fmt: skip
@@ -293,13 +352,13 @@ class Endpoint:
                 return r
             if action == 0:
                 return v.request_disarm(t, state, force)
-            self.statustext(Severity.CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}")
+            self.statustext(Severity.CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}", limited=True)
             return Result.UNSUPPORTED
         if command == M.MAV_CMD_NAV_TAKEOFF:
             alt = p[6]
             z = self.telemetry.geo.alt - alt if math.isfinite(alt) else math.nan
             if math.isfinite(z) and abs(z) > MAX_TARGET_DISTANCE:
-                self.statustext(Severity.CRITICAL, "Takeoff denied: altitude out of range")
+                self.statustext(Severity.CRITICAL, "Takeoff denied: altitude out of range", limited=True)
                 return Result.DENIED
             return v.request_takeoff(t, state, z)
         if command == M.MAV_CMD_NAV_LAND:
@@ -317,7 +376,7 @@ class Endpoint:
             sched = self.schedulers[id(link)]
             if msg_id not in STREAMABLE:
                 return Result.UNSUPPORTED
-            iv = sched.interval_us(msg_id)
+            iv = min(sched.interval_us(msg_id), INT32_MAX)  # interval_us is int32 (SET refuses more)
             link.send(M.MAVLink_message_interval_message(msg_id, iv if iv > 0 else -1))
             return Result.ACCEPTED
         if command == M.MAV_CMD_REQUEST_MESSAGE:
@@ -341,13 +400,13 @@ class Endpoint:
         if not all(math.isfinite(x) for x in p[:3]) or int(p[0]) != M.FAILURE_UNIT_SYSTEM_MOTOR:
             return Result.UNSUPPORTED
         if int(sim.params["SYS_FAILURE_EN"]) != 1:
-            self.statustext(Severity.WARNING, "Failure injection disabled (SYS_FAILURE_EN = 0)")
+            self.statustext(Severity.WARNING, "Failure injection disabled (SYS_FAILURE_EN = 0)", limited=True)
             return Result.DENIED
         kind_code, instance, n = int(p[1]), int(p[2]), sim.airframe.n_rotors
         if kind_code not in (M.FAILURE_TYPE_OK, M.FAILURE_TYPE_OFF, M.FAILURE_TYPE_STUCK):
             return Result.UNSUPPORTED
         if not 0 <= instance <= n:
-            self.statustext(Severity.WARNING, f"Failure injection: no motor {instance} (1..{n}, 0 all)")
+            self.statustext(Severity.WARNING, f"Failure injection: no motor {instance} (1..{n}, 0 all)", limited=True)
             return Result.DENIED
         rotors = range(n) if instance == 0 else (instance - 1,)
         if kind_code == M.FAILURE_TYPE_OK:
@@ -360,7 +419,7 @@ class Endpoint:
             for r in rotors:
                 sim.schedule_motor_fault(MotorFault(r, kind, sim.t_us, None if kind == "full" else value))
         except ValueError as err:
-            self.statustext(Severity.WARNING, f"Failure injection refused: {err}")
+            self.statustext(Severity.WARNING, f"Failure injection refused: {err}", limited=True)
             return Result.DENIED
         return Result.ACCEPTED
 
@@ -413,7 +472,7 @@ class Endpoint:
         lat, lon = self._latlon(p, frame)
         target = self._global_to_local(lat, lon, p[6], frame)
         if np.any(np.abs(target[np.isfinite(target)]) > MAX_TARGET_DISTANCE):
-            self.statustext(Severity.CRITICAL, "Reposition denied: target out of range")
+            self.statustext(Severity.CRITICAL, "Reposition denied: target out of range", limited=True)
             return Result.DENIED
         change_mode = math.isfinite(p[1]) and (int(p[1]) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) != 0
         yaw = p[3] if math.isfinite(p[3]) else math.nan
@@ -428,7 +487,7 @@ class Endpoint:
             alt = p[6]
             if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)
                     and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -1000.0 <= alt <= 20000.0):  # fmt: skip
-                self.statustext(Severity.CRITICAL, "Set home rejected: position out of range")
+                self.statustext(Severity.CRITICAL, "Set home rejected: position out of range", limited=True)
                 return Result.DENIED
             n, e, d = tel.geo.to_local(lat, lon, p[6])
             tel.home = type(tel.home)((n, e, d), lat, lon, float(p[6]))
@@ -436,22 +495,41 @@ class Endpoint:
         return Result.ACCEPTED
 
     def _set_message_interval(self, link: Link, msg_id_f: float, interval_f: float) -> Result:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: p2 the interval (us), -1 (any negative, as PX4) off, 0 default.
+
+        PX4 (``MavlinkReceiver::set_message_interval``) turns the float interval into a rate
+        and answers FAILED only for a stream it does not have; it does not check the range
+        (a huge interval overflows its int conversion in ``Mavlink::configure_stream``).
+        Ours refuses, with DENIED (MAV_RESULT: "invalid parameters"), an interval that is not
+        finite or that MESSAGE_INTERVAL.interval_us (int32) could not report: above 2^31-1 us
+        (S2: GET_MESSAGE_INTERVAL after such an interval used to fail with no COMMAND_ACK).
+        """
         if not (math.isfinite(msg_id_f) and math.isfinite(interval_f)):
+            self.statustext(Severity.WARNING, "SET_MESSAGE_INTERVAL denied: parameters not finite", limited=True)
             return Result.DENIED
         msg_id = int(msg_id_f)
         sched = self.schedulers[id(link)]
         if msg_id not in STREAMABLE:
             return Result.UNSUPPORTED
+        if interval_f > INT32_MAX:
+            self.statustext(Severity.WARNING, f"SET_MESSAGE_INTERVAL denied: {interval_f:.3g} us > {INT32_MAX} us",
+                            limited=True)  # fmt: skip
+            return Result.DENIED
         ls = self.lockstep
         if ls is not None and msg_id == M.MAVLINK_MSG_ID_ODOMETRY and link is self.links[0]:
             if interval_f < 0:
-                self.statustext(Severity.WARNING, "Lockstep: ODOMETRY paces the simulation, cannot disable")
+                self.statustext(Severity.WARNING, "Lockstep: ODOMETRY paces the simulation, cannot disable",
+                                limited=True)  # fmt: skip
+                return Result.DENIED
+            if interval_f > MAX_LOCKSTEP_TICK_US:
+                self.statustext(Severity.WARNING, f"Lockstep: tick above {MAX_LOCKSTEP_TICK_US} us denied",
+                                limited=True)  # fmt: skip
                 return Result.DENIED
             tick = round_tick(interval_f if interval_f > 0 else ls.tick_us, self.sim.dt_us)
             ls.set_tick(tick)
             sched.set_interval(msg_id, tick, self.sim.t_us)
             if interval_f > 0 and tick != int(round(interval_f)):
-                self.statustext(Severity.INFO, f"Lockstep: tick {tick} us (whole physics steps)")
+                self.statustext(Severity.INFO, f"Lockstep: tick {tick} us (whole physics steps)", limited=True)
             return Result.ACCEPTED
         sched.set_interval(msg_id, interval_f, self.sim.t_us)
         return Result.ACCEPTED
@@ -463,13 +541,33 @@ class Endpoint:
         lockstep decide whether to step: a stamped set-point releases its tick even when
         the vehicle rejects it (the last valid one keeps flying)."""
         self.counters.setpoints += 1
+        ls = self.lockstep
+        delay = int(self.sim.params["SIM_LS_DELAY"]) if ls is not None else 0
+        if delay > 0:
+            assert ls is not None
+            self._delayed.append((ls.ticks + delay, sp))
+        else:
+            self.release_delayed(everything=True)  # SIM_LS_DELAY just set to 0: keep the order
+            self._apply_setpoint(sp)
+        if ls is not None and self.on_tick is not None:
+            if ls.on_setpoint(stamp_us, stamp_ms, self.wall()):
+                self.on_tick()
+
+    def _apply_setpoint(self, sp: Setpoint | str) -> None:
         if isinstance(sp, str):
             self.sim.vehicle.reject_setpoint(self.sim.t, sp)
         else:
             self.sim.vehicle.offboard_setpoint(self.sim.t, sp)
-        if self.lockstep is not None and self.on_tick is not None:
-            if self.lockstep.on_setpoint(stamp_us, stamp_ms, self.wall()):
-                self.on_tick()
+
+    def release_delayed(self, everything: bool = False) -> None:
+        """Lockstep with ``SIM_LS_DELAY = N``: hand the vehicle the set-points that arrived N ticks
+        ago (the server calls this before it steps a tick), or all that wait (``everything``)."""
+        q = self._delayed
+        if not q:
+            return
+        ticks = self.lockstep.ticks if self.lockstep is not None else 0
+        while q and (everything or q[0][0] <= ticks):
+            self._apply_setpoint(q.popleft()[1])
 
     def _set_attitude_target(self, msg: mavlink2.MAVLink_message, link: Link) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
@@ -578,13 +676,13 @@ class Endpoint:
             name = table.name_at(int(msg.param_index))
             if name is None:
                 self.counters.params_unknown += 1
-                self.statustext(Severity.INFO, f"[pm] unknown param index: {msg.param_index}")
+                self.statustext(Severity.INFO, f"[pm] unknown param index: {msg.param_index}", limited=True)
                 return
         else:
             name = self._param_name(msg.param_id)
             if name not in table:
                 self.counters.params_unknown += 1
-                self.statustext(Severity.INFO, f"[pm] unknown param: {name}")
+                self.statustext(Severity.INFO, f"[pm] unknown param: {name}", limited=True)
                 return
         link.send(self._param_value(name))
 
@@ -595,7 +693,7 @@ class Endpoint:
         name = self._param_name(msg.param_id)
         if name not in table:
             self.counters.params_unknown += 1
-            self.statustext(Severity.INFO, f"[pm] unknown param: {name}")
+            self.statustext(Severity.INFO, f"[pm] unknown param: {name}", limited=True)
             return
         spec = table.spec(name)
         if spec.type == "INT32" and msg.param_type == MAV_PARAM_TYPE["REAL32"]:
@@ -607,7 +705,7 @@ class Endpoint:
             self.counters.params_set += 1
         except ParamError as err:
             self.counters.params_rejected += 1
-            self.statustext(Severity.WARNING, f"[pm] {err}")
+            self.statustext(Severity.WARNING, f"[pm] {err}", limited=True)
             link.send(self._param_value(name))
             return
         self.broadcast(self._param_value(name))

@@ -27,7 +27,10 @@ Sources of the defaults:
   tuned for the frame; here they are exact).
 
 ``SIM_*`` names are ours (no PX4 equivalent): ``SIM_ARM_TILT`` (deg), the largest
-tilt at which the preflight check lets the vehicle arm, and ``SIM_VEH_MASS`` (kg).
+tilt at which the preflight check lets the vehicle arm, ``SIM_VEH_MASS`` (kg), and
+``SIM_LS_DELAY`` (lockstep ticks, default 0): in lockstep, each offboard set-point
+takes effect that many ticks after the tick it answered (a deterministic link
+latency for studies; the tick itself is still released at once).
 """
 
 from __future__ import annotations
@@ -251,6 +254,7 @@ def default_specs(airframe: Airframe, sysid: int, airmode: int = 0) -> list[Para
         _real("SIM_ARM_TILT", 30.0, 0.0, 180.0, "largest tilt that allows arming (deg)"),
         _int("SYS_FAILURE_EN", 0, 0, 1, "failure injection by MAV_CMD_INJECT_FAILURE: 0 off, 1 on (PX4)"),
         _real("SIM_VEH_MASS", airframe.mass, 0.0, 1e3, "vehicle mass (kg)", read_only=True),
+        _int("SIM_LS_DELAY", 0, 0, 1000, "lockstep: set-points take effect this many ticks late"),
         # control allocation geometry (PX4 CA_ROTOR*), describing the simulated frame
         _int("CA_ROTOR_COUNT", airframe.n_rotors, 0, 12, "number of rotors", read_only=True),
     ]

@@ -18,6 +18,13 @@ in arrival order; advance time; send what is due.
 
 Heartbeats are on the wall clock, 1 Hz, on both links, from the start.
 
+A telemetry message that cannot be built or packed (a field that does not fit its
+type: the S1 crash of docs/reliability.md was one) is not sent; the others are.
+Each failing message id is reported once (stderr with the traceback, and a
+STATUSTEXT), every failure is counted (:attr:`SimServer.stream_errors`, by id in
+:attr:`SimServer.stream_errors_by_id`), and while failures go on stderr gets one
+line with the count per ``STREAM_ERROR_LOG_PERIOD``.
+
 Signing (``ServerConfig.signing``): both links sign what they send and drop
 what is not correctly signed (:mod:`sim_bridge.link`). Refused frames count in
 SYS_STATUS ``errors_comm`` (with the malformed ones: both are packets dropped on
@@ -49,6 +56,7 @@ from sim_bridge.geo import GeoReference
 from sim_bridge.link import Link
 from sim_bridge.lockstep import LockstepCoordinator, LockstepState, round_tick
 from sim_bridge.modes import Severity
+from sim_bridge.notices import NoticeLimiter
 from sim_bridge.sim import Simulation
 from sim_bridge.simlog import StateLog
 from sim_bridge.telemetry import GCS_RATES, ONBOARD_RATES, StreamScheduler, TelemetryEncoder
@@ -66,6 +74,7 @@ MAX_WAIT = 0.02  # s, longest select() wait
 MAX_STEPS_PER_LOOP = 100
 RERUN_RATE_HZ = 50.0
 SIGNING_NOTICE_PERIOD = 1.0  # s, wall clock: at most one signing STATUSTEXT per period
+STREAM_ERROR_LOG_PERIOD = 10.0  # s, wall clock: at most one stderr line per period about failing streams
 # STATUSTEXT severity -> flightview event level.
 _RERUN_LEVELS = {
     Severity.EMERGENCY: "CRITICAL", Severity.ALERT: "CRITICAL", Severity.CRITICAL: "CRITICAL",
@@ -178,7 +187,10 @@ class SimServer:
         self._next_heartbeat = -math.inf
         self._last_mode_changes = sim.vehicle.mode_changes
         self._odometry_resends = 0
-        self._stream_errors = 0
+        #: telemetry messages not sent because they could not be built or packed (module docstring)
+        self.stream_errors = 0
+        self.stream_errors_by_id: dict[int, int] = {}
+        self._stream_error_log = NoticeLimiter(STREAM_ERROR_LOG_PERIOD)
         self._signing_notice = RateLimit(SIGNING_NOTICE_PERIOD)
         self._signing_reported = 0
         self._signing_seen: dict[str, int] = {}
@@ -198,7 +210,7 @@ class SimServer:
             vc.setpoints_rejected,
             e.commands_unsupported,
             e.commands_other_target + e.setpoints_other_target,
-            vc.commands_rejected + e.params_rejected + e.params_unknown,
+            vc.commands_rejected + e.params_rejected + e.params_unknown + e.handler_errors,
         )
 
     def describe(self) -> str:
@@ -254,7 +266,7 @@ class SimServer:
                 self._advance_lockstep(now)
             if now >= self._next_heartbeat:
                 self._next_heartbeat = now + HEARTBEAT_PERIOD
-                self.endpoint.broadcast(self.telemetry.heartbeat())
+                self._broadcast_heartbeat()
             self.endpoint.flush_notices()
             if self.sim.t_us >= self._end_us:
                 break
@@ -291,7 +303,7 @@ class SimServer:
                 n += 1
         elif ls.should_resend(now):
             self._odometry_resends += 1
-            self.links[0].send(self.telemetry.odometry())
+            self._send_telemetry(self.links[0], mavlink2.MAVLINK_MSG_ID_ODOMETRY)
 
     def _tick(self) -> None:
         """Step one lockstep tick and publish its end (called from the endpoint or free run)."""
@@ -299,6 +311,7 @@ class SimServer:
         assert ls is not None
         if ls.state is LockstepState.WAITING and ls.ticks == 0 and ls.timeouts == 0 and self.sim.t_us == 0:
             log.info("lockstep: first stamped setpoint, time starts")
+        self.endpoint.release_delayed()  # SIM_LS_DELAY: the set-points due at this tick
         for _ in range(max(1, ls.tick_us // self.sim.dt_us)):
             self._physics_step()
             self._emit_streams()
@@ -323,7 +336,7 @@ class SimServer:
         v = self.sim.vehicle
         if v.mode_changes != self._last_mode_changes:
             self._last_mode_changes = v.mode_changes
-            self.endpoint.broadcast(self.telemetry.heartbeat())
+            self._broadcast_heartbeat()
             if self.recorder is not None:
                 self.recorder.event(f"mode {v.mode.label}", "INFO", self.sim.t)
 
@@ -331,12 +344,36 @@ class SimServer:
         now_us = self.sim.t_us
         for link, sched in zip(self.links, self.schedulers):
             for msg_id in sched.due(now_us):
-                try:
-                    link.send(self.telemetry.build(msg_id))
-                except Exception:  # a message that cannot be built must not stop the vehicle
-                    self._stream_errors += 1
-                    if self._stream_errors == 1 or self._stream_errors % 1000 == 0:
-                        log.exception("stream %d on %s failed (%d so far)", msg_id, link.name, self._stream_errors)
+                self._send_telemetry(link, msg_id)
+
+    def _broadcast_heartbeat(self) -> None:
+        for link in self.links:
+            self._send_telemetry(link, mavlink2.MAVLINK_MSG_ID_HEARTBEAT, self.telemetry.heartbeat)
+
+    def _send_telemetry(self, link: Link, msg_id: int, build: Callable[[], mavlink2.MAVLink_message] | None = None,
+                        ) -> None:  # fmt: skip
+        """Build, pack and send one telemetry message; one that fails is counted, reported, skipped."""
+        try:
+            data = link.pack(self.telemetry.build(msg_id) if build is None else build())
+        except Exception as err:  # a field that does not fit must not stop the other streams
+            self._stream_failed(link, msg_id, err)
+            return
+        link.send_bytes(data)
+
+    def _stream_failed(self, link: Link, msg_id: int, err: Exception) -> None:
+        self.stream_errors += 1
+        n = self.stream_errors_by_id.get(msg_id, 0) + 1
+        self.stream_errors_by_id[msg_id] = n
+        name = mavlink2.mavlink_map[msg_id].msgname if msg_id in mavlink2.mavlink_map else f"message {msg_id}"
+        count_line = self._stream_error_log.admit(self.wall()) is not None
+        if n == 1:
+            log.error("%s on the %s link cannot be packed, not sent: %s: %s", name, link.name, type(err).__name__,
+                      err, exc_info=err)  # fmt: skip
+            self.endpoint.statustext(Severity.ERROR, f"Telemetry: {name} not sent ({type(err).__name__})")
+        elif count_line:
+            log.error("telemetry: %d messages not sent so far (%s)", self.stream_errors,
+                      ", ".join(f"{mavlink2.mavlink_map[k].msgname if k in mavlink2.mavlink_map else k} {v}"
+                                for k, v in sorted(self.stream_errors_by_id.items())))  # fmt: skip
 
     def _report_signing(self, now: float) -> None:
         """STATUSTEXT + stderr about refused frames, at most once per SIGNING_NOTICE_PERIOD (wall)."""

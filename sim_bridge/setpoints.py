@@ -118,9 +118,24 @@ def validate(sp: Setpoint, n_rotors: int) -> str | None:
     (PX4 ``PositionControl::_inputValid``), no infinities, bounded magnitudes;
     rotor commands finite in [0, 1], one per rotor.
     """
+    # Plain floats for the per-tick set-points (one a tick in lockstep): numpy's reductions
+    # cost more than the arithmetic on 3 or 4 values. Same tests, same results.
+    if isinstance(sp, MotorSetpoint):
+        u = sp.commands
+        if u.shape != (n_rotors,):
+            return f"motor setpoint: expected {n_rotors} commands"
+        vals = u.tolist()
+        if not all(map(math.isfinite, vals)):
+            return "motor setpoint: command not finite"
+        if min(vals) < 0.0 or max(vals) > 1.0:
+            return "motor setpoint: command outside [0, 1]"
+        return None
     if isinstance(sp, AttitudeSetpoint):
         q = sp.q
-        if q.shape != (4,) or not np.all(np.isfinite(q)):
+        if q.shape != (4,):
+            return "attitude setpoint: quaternion not finite"
+        qv = q.tolist()
+        if not all(map(math.isfinite, qv)):
             return "attitude setpoint: quaternion not finite"
         n = float(np.linalg.norm(q))
         if not 0.9 <= n <= 1.1:
@@ -157,15 +172,6 @@ def validate(sp: Setpoint, n_rotors: int) -> str | None:
                 return "position setpoint: x and y must be set together"
         if math.isinf(sp.yaw) or math.isinf(sp.yaw_rate):
             return "position setpoint: yaw not finite"
-        return None
-    if isinstance(sp, MotorSetpoint):
-        u = sp.commands
-        if u.shape != (n_rotors,):
-            return f"motor setpoint: expected {n_rotors} commands"
-        if not np.all(np.isfinite(u)):
-            return "motor setpoint: command not finite"
-        if float(np.min(u)) < 0.0 or float(np.max(u)) > 1.0:
-            return "motor setpoint: command outside [0, 1]"
         return None
     if isinstance(sp, Idle):
         return None

@@ -328,7 +328,8 @@ class TelemetryEncoder:
         ``errors_comm`` packets dropped on reception (malformed, and with signing on: unsigned,
         wrongly signed or replayed), ``errors_count1`` rejected set-points,
         ``errors_count2`` unsupported commands, ``errors_count3`` set-points and commands
-        addressed to another system, ``errors_count4`` refused commands and parameter sets.
+        addressed to another system, ``errors_count4`` refused commands and parameter sets
+        (and messages whose handling failed).
         """
         v = self.sim.vehicle
         present = SENSORS | CONTROLS | M.MAV_SYS_STATUS_PREARM_CHECK

@@ -54,6 +54,7 @@ import numpy as np
 
 from sim_bridge.modes import LandedState, Mode, Result, Severity
 from sim_bridge.navigator import Navigator
+from sim_bridge.notices import NoticeLimiter
 from sim_bridge.params import ParamTable
 from sim_bridge.plant.state import VehicleState
 from sim_bridge.setpoints import Idle, Setpoint, validate
@@ -77,10 +78,19 @@ _HOLD_LIKE = (Mode.HOLD, Mode.POSCTL, Mode.ALTCTL)
 
 @dataclass(frozen=True)
 class Notice:
-    """A message for the operator (STATUSTEXT)."""
+    """A message for the operator (STATUSTEXT).
+
+    Attributes:
+        severity: MAVLink severity.
+        text: the message.
+        limited: an answer to a command (why it was refused, or what an accepted one
+            does), which a client can repeat at will: the endpoint rate-limits these
+            (:class:`~sim_bridge.notices.NoticeLimiter`, docs/reliability.md S3).
+    """
 
     severity: Severity
     text: str
+    limited: bool = False
 
 
 @dataclass
@@ -117,7 +127,7 @@ class Vehicle:
         self._notices: list[Notice] = []
         self._offboard_sp: Setpoint | None = None
         self._sp_time: float | None = None  # sim time of the last valid offboard set-point
-        self._last_reject_notice = -math.inf
+        self._reject_notices = NoticeLimiter(REJECT_NOTICE_PERIOD)
         self._on_ground_since: float | None = 0.0
         self._landed = True
         self._in_air = False
@@ -189,6 +199,11 @@ class Vehicle:
     def _notice(self, severity: Severity, text: str) -> None:
         self._notices.append(Notice(severity, text))
 
+    def _refuse(self, severity: Severity, text: str) -> None:
+        """A refused command: count it and say why (a rate-limited notice)."""
+        self.counters.commands_rejected += 1
+        self._notices.append(Notice(severity, text, limited=True))
+
     def notify(self, severity: Severity, text: str) -> None:
         """Queue a message for the operator (STATUSTEXT) from outside the commander logic."""
         self._notice(severity, text)
@@ -214,14 +229,12 @@ class Vehicle:
         if self._armed:
             return Result.ACCEPTED
         if not self._state_valid:
-            self._notice(Severity.CRITICAL, f"Arming denied: invalid vehicle state ({self._invalid_reason})")
-            self.counters.commands_rejected += 1
+            self._refuse(Severity.CRITICAL, f"Arming denied: invalid vehicle state ({self._invalid_reason})")
             return Result.TEMPORARILY_REJECTED
         if not force:
             reason = self._preflight_failure(t, state)
             if reason is not None:
-                self._notice(Severity.CRITICAL, f"Arming denied: {reason}")
-                self.counters.commands_rejected += 1
+                self._refuse(Severity.CRITICAL, f"Arming denied: {reason}")
                 return Result.TEMPORARILY_REJECTED
         self._armed = True
         self._armed_at = t
@@ -237,8 +250,7 @@ class Vehicle:
         if not self._armed:
             return Result.ACCEPTED
         if not force and not self._landed:
-            self._notice(Severity.CRITICAL, "Disarming denied! Not landed")
-            self.counters.commands_rejected += 1
+            self._refuse(Severity.CRITICAL, "Disarming denied! Not landed")
             return Result.TEMPORARILY_REJECTED
         self._disarm("external command" if not force else "forced external command")
         return Result.ACCEPTED
@@ -252,8 +264,7 @@ class Vehicle:
     def request_mode(self, t: float, state: VehicleState, mode: Mode | None, what: str = "") -> Result:
         """Switch to ``mode`` (None: a PX4 mode number we do not know; ``what`` names it)."""
         if mode is None:
-            self._notice(Severity.CRITICAL, f"Unsupported mode {what}".strip())
-            self.counters.commands_rejected += 1
+            self._refuse(Severity.CRITICAL, f"Unsupported mode {what}".strip())
             return Result.TEMPORARILY_REJECTED
         reason = None
         if mode in _NO_RC_MODES:
@@ -263,8 +274,7 @@ class Vehicle:
         elif mode is Mode.OFFBOARD and not self.offboard_stream_ok(t):
             reason = "no offboard setpoints"
         if reason is not None:
-            self._notice(Severity.CRITICAL, f"Switching to {mode.label} is currently not possible: {reason}")
-            self.counters.commands_rejected += 1
+            self._refuse(Severity.CRITICAL, f"Switching to {mode.label} is currently not possible: {reason}")
             return Result.TEMPORARILY_REJECTED
         self._set_mode(mode, state)
         self._failsafe = False
@@ -274,7 +284,7 @@ class Vehicle:
     def _set_mode(self, mode: Mode, state: VehicleState, takeoff_target_z: float = math.nan) -> None:
         note = self.navigator.enter(mode, state, takeoff_target_z)
         if note:
-            self._notice(Severity.WARNING, note)
+            self._notices.append(Notice(Severity.WARNING, note, limited=True))  # e.g. a takeoff altitude raised
         if mode is not self._mode:
             self._mode = mode
             self._mode_changes += 1
@@ -289,7 +299,7 @@ class Vehicle:
     def request_land(self, t: float, state: VehicleState) -> Result:
         """MAV_CMD_NAV_LAND: Land mode at the current position."""
         self._set_mode(Mode.LAND, state)
-        self._notice(Severity.INFO, "Landing at current position")
+        self._notices.append(Notice(Severity.INFO, "Landing at current position", limited=True))
         self._failsafe = False
         self._failsafe_action_at = math.inf
         return Result.ACCEPTED
@@ -301,8 +311,7 @@ class Vehicle:
             self._set_mode(Mode.HOLD, state)
             self._failsafe = False
         if self._mode is not Mode.HOLD:
-            self._notice(Severity.CRITICAL, "Reposition command rejected")
-            self.counters.commands_rejected += 1
+            self._refuse(Severity.CRITICAL, "Reposition command rejected")
             return Result.TEMPORARILY_REJECTED
         self.navigator.set_hold(position, yaw)
         return Result.ACCEPTED
@@ -348,10 +357,10 @@ class Vehicle:
         return True
 
     def reject_setpoint(self, t: float, reason: str) -> None:
-        """Count an unusable set-point; STATUSTEXT at most once per ``REJECT_NOTICE_PERIOD``."""
+        """Count an unusable set-point; STATUSTEXT at most once per ``REJECT_NOTICE_PERIOD`` of
+        simulated time (the text carries the running count)."""
         self.counters.setpoints_rejected += 1
-        if t - self._last_reject_notice >= REJECT_NOTICE_PERIOD:
-            self._last_reject_notice = t
+        if self._reject_notices.admit(t) is not None:
             self._notice(Severity.WARNING, f"Rejected {reason} ({self.counters.setpoints_rejected} so far)")
 
     # -- the periodic update -----------------------------------------------------------------

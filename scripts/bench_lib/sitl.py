@@ -41,6 +41,11 @@ FIRST_INSTANCE = 200
 SAMPLE_PERIOD = 0.25  # s between psutil samples
 RATE_HZ = 250.0
 VEHICLE_ARGS = ("--scenario", "paper-helix", "--physics-rate", "250")
+# ``scripts/bench.py --vehicle-baseline DIR``: a directory holding another ``sim_bridge`` package
+# (a copy from before a change). Figure 4 then flies it and this checkout's vehicle in turn.
+VEHICLE_BASELINE: Path | None = None
+BASELINE_PAIRS_QUICK = 2
+BASELINE_PAIRS_FULL = 3
 
 
 def _bin(name: str) -> list[str]:
@@ -173,8 +178,9 @@ class Pair:
 
     def __init__(self, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
                  companion_set: tuple[str, ...] = (), timeout: float = 600.0,
-                 companion_args: tuple[str, ...] = ()) -> None:
+                 companion_args: tuple[str, ...] = (), vehicle_env: dict[str, str] | None = None) -> None:
         self.workdir = workdir
+        self.vehicle_env = vehicle_env
         self.companion_args = companion_args
         self.lockstep = lockstep
         self.duration = duration
@@ -194,7 +200,7 @@ class Pair:
 
         tag = f"{self.instance}"
         self.vehicle = VehicleProcess(self.instance, lockstep=self.lockstep, extra_args=list(VEHICLE_ARGS),
-                                      log_path=self.workdir / f"sim-bridge-{tag}.log")
+                                      log_path=self.workdir / f"sim-bridge-{tag}.log", env=self.vehicle_env)
         self.vehicle.start()
         self.vehicle.wait_ready(20.0)
         cmd = _bin("companion") + ["fly", "--mode", "motors", "--url", f"udpin://127.0.0.1:{14540 + self.instance}",
@@ -253,7 +259,8 @@ PORT_RETRIES = 3
 
 def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
               companion_set: tuple[str, ...] = (), timeout: float = 600.0,
-              companion_args: tuple[str, ...] = ()) -> tuple[list[PairResult], float]:
+              companion_args: tuple[str, ...] = (),
+              vehicle_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
     """``n`` pairs at once; results and the wall time from the first start to the last exit.
 
     PX4's port plan overlaps for instances 40 apart (``14540+i == 14580+(i-40)``),
@@ -262,7 +269,8 @@ def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rer
     :data:`PORT_RETRIES` times).
     """
     for attempt in range(PORT_RETRIES + 1):
-        results, wall = _fly_pairs_once(n, workdir, lockstep, duration, rerun, companion_set, timeout, companion_args)
+        results, wall = _fly_pairs_once(n, workdir, lockstep, duration, rerun, companion_set, timeout, companion_args,
+                                        vehicle_env)
         if attempt == PORT_RETRIES or not any(PORT_CLASH in r.error for r in results):
             return results, wall
         log(f"    port clash with another process ({[r.error for r in results if PORT_CLASH in r.error][0][-90:]}); "
@@ -271,13 +279,13 @@ def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rer
 
 
 def _fly_pairs_once(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool,
-                    companion_set: tuple[str, ...], timeout: float,
-                    companion_args: tuple[str, ...]) -> tuple[list[PairResult], float]:
+                    companion_set: tuple[str, ...], timeout: float, companion_args: tuple[str, ...],
+                    vehicle_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
     pairs: list[Pair] = []
     t0 = time.monotonic()
     try:
         for _ in range(n):
-            pair = Pair(workdir, lockstep, duration, rerun, companion_set, timeout, companion_args)
+            pair = Pair(workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env)
             pairs.append(pair)
             pair.start()
         results = [p.finish() for p in pairs]
@@ -381,6 +389,7 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
     (res,), _wall = fly_pairs(1, workdir, lockstep=True, duration=mission)
     if not res.ok:
         return [pp_row] + [r for r in _skipped(4, f"lockstep flight failed: {res.error}") if r.name != pp_row.name]
+    vs_row = _vs_baseline_row(quick, workdir, mission, res)
     t = res.timing
     rtf = res.rtf
     ticks = float(t.get("ticks") or 0)
@@ -409,7 +418,49 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
         Row("sitl.lockstep.cpu_per_tick_vehicle", per_tick["vehicle"], "ms", section=4, repeats=1,
             note="vehicle CPU time (psutil, from the companion's start) per control tick"),
         pp_row,
+        vs_row,
     ]
+
+
+def _cpu_per_tick_ms(res: PairResult, who: str) -> float:
+    s = res.samples[who]
+    ticks = float(res.timing.get("ticks") or 0)
+    return 1e3 * (s.cpu[-1] - s.cpu[0]) / ticks if ticks and len(s.t) > 1 else math.nan
+
+
+def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResult) -> Row:
+    """``sitl.lockstep.rtf_vs_baseline``: this checkout's vehicle against ``VEHICLE_BASELINE``, flown in
+    turn (order alternated), same companion; the ratio is the median of the per-pair ratios."""
+    from bench_lib.core import median, spread
+
+    name, unit = "sitl.lockstep.rtf_vs_baseline", "ratio"
+    if VEHICLE_BASELINE is None:
+        return skipped_row(name, unit, "no --vehicle-baseline DIR given", 4)
+    if not (VEHICLE_BASELINE / "sim_bridge" / "__init__.py").is_file():
+        return skipped_row(name, unit, f"{VEHICLE_BASELINE} holds no sim_bridge package", 4)
+    env = {"PYTHONPATH": str(VEHICLE_BASELINE) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    ours: list[PairResult] = [first]
+    base: list[PairResult] = []
+    for k in range(BASELINE_PAIRS_QUICK if quick else BASELINE_PAIRS_FULL):
+        for which in (("ours", "base") if k % 2 == 0 else ("base", "ours")):  # ours[0] is `first`
+            if which == "ours" and len(ours) > k:
+                continue
+            (r,), _w = fly_pairs(1, workdir, lockstep=True, duration=mission,
+                                 vehicle_env=env if which == "base" else None)  # fmt: skip
+            if not r.ok:
+                return skipped_row(name, unit, f"{which} lockstep flight failed: {r.error}", 4)
+            (base if which == "base" else ours).append(r)
+    ratios = [o.rtf / b.rtf for o, b in zip(ours, base)]
+    cpu_o = [_cpu_per_tick_ms(r, "vehicle") for r in ours]
+    cpu_b = [_cpu_per_tick_ms(r, "vehicle") for r in base]
+    return Row(name, median(ratios), unit, baseline=f"vehicle from {VEHICLE_BASELINE}",
+               baseline_value=median([b.rtf for b in base]), ratio=median(ratios), section=4, spread=spread(ratios),
+               repeats=len(ratios),
+               note=(f"real-time factor of this vehicle / the baseline's, {len(ratios)} pairs flown in turn: ours "
+                     f"{', '.join(f'{r.rtf:.2f}' for r in ours)} x, baseline {', '.join(f'{r.rtf:.2f}' for r in base)} x; "
+                     f"vehicle CPU per tick ours {median(cpu_o):.3f} ms, baseline {median(cpu_b):.3f} ms"),
+               extra={"rtf_ours": [r.rtf for r in ours], "rtf_baseline": [r.rtf for r in base],
+                      "vehicle_cpu_ms_per_tick_ours": cpu_o, "vehicle_cpu_ms_per_tick_baseline": cpu_b})
 
 
 _BARE_LOOP = r"""
