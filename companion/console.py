@@ -74,6 +74,41 @@ def flush(timeout: float = 2.0) -> None:
 atexit.register(flush)
 
 
+class RateLimit:
+    """A token bucket for lines: at most ``burst`` at once, refilled at ``rate_hz`` a second.
+
+    :meth:`allow` says whether a line may be shown now; the ones it refuses are
+    counted (:meth:`take_held` since the last call, :attr:`held_total` in all),
+    so that the next line shown can say how many were held back. Times are
+    monotonic seconds.
+    """
+
+    def __init__(self, rate_hz: float, burst: int) -> None:
+        self.rate_hz = float(rate_hz)
+        self.burst = float(burst)
+        self._tokens = float(burst)
+        self._t: float | None = None
+        self._held = 0
+        self.held_total = 0
+
+    def allow(self, now: float | None = None) -> bool:
+        t = time.monotonic() if now is None else float(now)
+        if self._t is not None:
+            self._tokens = min(self.burst, self._tokens + max(0.0, t - self._t) * self.rate_hz)
+        self._t = t if self._t is None else max(self._t, t)
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        self._held += 1
+        self.held_total += 1
+        return False
+
+    def take_held(self) -> int:
+        """Lines refused since the last call."""
+        n, self._held = self._held, 0
+        return n
+
+
 def info(msg: str) -> None:
     if not _state["quiet"]:
         _emit("info", msg)

@@ -19,10 +19,17 @@ defaults of every ``fly``. A flight runs in the daemon's main thread with the
 same loop drivers as ``companion fly``; commands that arrive during a flight are
 handled between two control ticks (never inside one).
 
-**Vehicle loss**: with ``--on-loss reconnect`` (the default here) the daemon says
-so within the heartbeat timeout, forgets the vehicle and waits for a heartbeat
-again; the next ``fly`` sets the streams up anew. ``--on-loss exit`` leaves with
-exit code 3.
+**Vehicle loss** (nothing heard from the vehicle's autopilot for the heartbeat
+timeout): with ``--on-loss reconnect`` (the default here) the daemon says so,
+forgets the vehicle and waits for a heartbeat again; the next ``fly`` sets the
+streams up anew. ``--on-loss exit`` leaves with exit code 3. A flight that ended
+on a *stale state* while the vehicle was still heard (issue 9, C13: a busy
+machine, a burst of loss) is not a lost vehicle: the daemon keeps the link and
+waits for the next command.
+
+Every answer handed to the control socket is written before the daemon exits
+(C10: ``quit`` used to race the process exit and the client read "the daemon
+closed the connection").
 """
 
 from __future__ import annotations
@@ -77,10 +84,14 @@ class _Request:
 class ControlServer:
     """A UNIX socket server that turns each line into a :class:`_Request` on ``requests``."""
 
+    CLOSE_WAIT_S = 2.0  # close() waits this long for answers still being written
+
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         self.requests: queue.Queue[_Request] = queue.Queue()
         self._stop = threading.Event()
+        self._inflight = 0  # requests read whose answer is not written yet
+        self._inflight_cv = threading.Condition()
         if self.path.exists():
             if self._alive():
                 raise SessionError(f"--control {self.path}: another companion daemon is listening there")
@@ -124,15 +135,23 @@ class ControlServer:
                 if not line:
                     continue
                 req = _Request(line, queue.Queue(maxsize=1))
-                self.requests.put(req)
-                answer = req.reply.get()
+                with self._inflight_cv:
+                    self._inflight += 1
                 try:
-                    f.write((json.dumps(answer) + "\n").encode())
-                    f.flush()
-                except OSError:
-                    return
+                    self.requests.put(req)
+                    answer = req.reply.get()
+                    try:
+                        f.write((json.dumps(answer) + "\n").encode())
+                        f.flush()
+                    except OSError:
+                        return
+                finally:
+                    with self._inflight_cv:
+                        self._inflight -= 1
+                        self._inflight_cv.notify_all()
 
     def close(self) -> None:
+        """Stop accepting, answer what is still queued ("daemon stopped"), wait until every answer is written."""
         self._stop.set()
         try:
             self._sock.close()
@@ -141,6 +160,13 @@ class ControlServer:
                 self.path.unlink()
             except OSError:
                 pass
+        while True:
+            try:
+                self.requests.get_nowait().reply.put({"ok": False, "error": "daemon stopped"})
+            except queue.Empty:
+                break
+        with self._inflight_cv:
+            self._inflight_cv.wait_for(lambda: self._inflight == 0, timeout=self.CLOSE_WAIT_S)
 
 
 def _fly_parser() -> argparse.ArgumentParser:
@@ -171,6 +197,7 @@ class Daemon:
         self._pending_fly: FlyOptions | None = None
         self._quit = False
         self._reader = False
+        self._texts = console.RateLimit(5.0, 20)  # vehicle warnings while idle (as companion.flight)
 
     # -- replies -----------------------------------------------------------------------------
 
@@ -183,6 +210,7 @@ class Daemon:
                                                "status": v.status_name},
             "last": None if self.last_summary is None else {
                 k: self.last_summary.get(k) for k in ("scenario", "mode", "ok", "error", "exit_code")},
+            "rejected": None if self.link is None else self.link.rejected_counts(),
         }
 
     def _handle(self, req: _Request) -> None:
@@ -285,7 +313,8 @@ class Daemon:
                     self.state = "idle"
                 self._idle_step(server)
                 if self.link is not None and self.link.heartbeat_age() > self.opts.safety.heartbeat_timeout_s:
-                    console.warn(f"vehicle lost: no heartbeat for {self.opts.safety.heartbeat_timeout_s:g} s")
+                    console.warn(f"vehicle lost: no heartbeat for {self.opts.safety.heartbeat_timeout_s:g} s and no other "
+                                 "message from its autopilot either")
                     if self.opts.on_loss == "exit":
                         return EXIT_LINK_LOST
                     self._drop_link()
@@ -296,11 +325,13 @@ class Daemon:
                     self._pending_fly = None
                     if code == EXIT_INTERRUPTED:
                         return code
-                    if code == EXIT_LINK_LOST:
+                    if code == EXIT_LINK_LOST and self._vehicle_lost():
                         if self.opts.on_loss == "exit":
                             return code
                         self._drop_link()
                         console.info("waiting for the vehicle to come back")
+                    elif code == EXIT_LINK_LOST:
+                        console.info("the vehicle is still heard (stale state, not a lost vehicle): link kept")
             return EXIT_OK
         finally:
             for _, req in self._waiters:
@@ -309,6 +340,16 @@ class Daemon:
             self._drop_link()
             if recorder is not None:
                 recorder.close()
+
+    def _vehicle_lost(self) -> bool:
+        """After a flight that ended with exit code 3: was the vehicle lost, or only its state stream (C13)?"""
+        last = self.last_summary or {}
+        if last.get("lost") == "vehicle":
+            return True
+        link = self.link
+        if last.get("lost") == "state" and link is not None:
+            return link.heartbeat_age() > self.opts.safety.heartbeat_timeout_s
+        return True  # e.g. the streams could not be set up: start over
 
     def _drop_link(self) -> None:
         if self.link is not None:
@@ -343,8 +384,9 @@ class Daemon:
         else:
             self.link.pump(timeout=0.05)
         for ev in self.link.drain_events():
-            if ev.kind == "text" and ev.severity <= 4:
-                console.warn(f"vehicle says {ev.describe()}")
+            if ev.kind == "text" and ev.severity <= 4 and self._texts.allow(ev.received):
+                held = self._texts.take_held()
+                console.warn(f"vehicle says {ev.describe()}" + (f" ({held} more not shown)" if held else ""))
         self._drain(server)
         self._answer_waiters(done=False)
 

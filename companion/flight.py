@@ -6,10 +6,30 @@ to send (or none: the stream stops), which commands to send, and keeps the
 mission metrics. It does no I/O itself: it returns a :class:`TickOutput` and the
 driver sends it; the flight recorder (``flightview``) only queues.
 
-Safety (see :mod:`companion.safety`): a stale state or a lost heartbeat ends the
-flight and stops the stream; a controller exception or a non-finite set-point
-ends it before anything is sent. The vehicle's refusals (COMMAND_ACK other than
-ACCEPTED) and its STATUSTEXT warnings are shown to the user as they arrive.
+Safety (see :mod:`companion.safety`): a stale state or a lost vehicle (nothing
+heard from its autopilot) ends the flight and stops the stream; a controller
+exception or a non-finite set-point ends it before anything is sent. The
+vehicle's refusals (COMMAND_ACK other than ACCEPTED) and its STATUSTEXTs are
+shown to the user as they arrive, at most :data:`TEXT_RATE_HZ` lines a second
+(bursts of :data:`TEXT_BURST`; the rest are counted and said at the end).
+
+**The vehicle leaves Offboard by itself** (issue 9, C12: its offboard-loss or
+another failsafe, an RC switch, a ground station switching to Hold) while the
+sequencer flies (takeoff to landing): the flight ends at once, with the mode it
+went to (``FlightResult.left_offboard``), the stream stops and the companion does
+not ask for Offboard again: whoever took the vehicle keeps it (asking back would
+fight the pilot, the ground station or the failsafe that decided).
+"Left" needs a HEARTBEAT *newer* than the confirmation of our OFFBOARD (its
+ACK, or a heartbeat showing OFFBOARD), so a heartbeat sent before the switch
+never counts. Exit code 1 (:mod:`companion.session`).
+
+**Did it fly?** (C4) A flight that reached DONE is still not ok when the
+mission's metrics say the vehicle did not fly it: it never rose
+:data:`MIN_FLIGHT_HEIGHT_M` above the ground it took off from while the reference
+was at least twice that high, or over the metrics window the position error RMS
+is above :data:`MAX_POS_RMS_M` or the attitude error RMS above
+:data:`MAX_ATT_RMS_DEG` (the link-fault study's tumbling flights: 3.5 m, 90 deg;
+every flight in the envelope stays under 0.1 m and 7 deg).
 
 The flight view (``flightview``, one ``FlightRecorder`` given as ``recorder``) gets,
 at the vehicle's time of the state being flown:
@@ -46,7 +66,7 @@ from companion.link import LinkEvent, VehicleStatus, command_name, result_name
 from companion.metrics import Metrics, MetricsCollector
 from companion.outputs import OutputMode, Setpoint, setpoint_is_finite
 from companion.safety import AuthorityLoss, AuthorityMonitor, SafetyMonitor, Verdict
-from companion.sequencer import Command, Phase, Plan, Sequencer, SequencerConfig, VehicleView
+from companion.sequencer import FLYING_PHASES, Command, Phase, Plan, Sequencer, SequencerConfig, VehicleView
 from companion.state_estimate import StateEstimate
 from mixer.airframe import Airframe
 from scenario import Scenario
@@ -54,6 +74,15 @@ from so3 import quat_from_matrix
 
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_SEVERITY_WARNING = 4
+MAV_CMD_DO_SET_MODE = 176
+
+TEXT_RATE_HZ = 5.0  # vehicle STATUSTEXT lines shown per second (module docstring)
+TEXT_BURST = 20
+MAX_WARNINGS = 100  # warnings kept in the result (the rest counted)
+
+MIN_FLIGHT_HEIGHT_M = 0.3  # C4: below this above the take-off ground the whole mission = never left it
+MAX_POS_RMS_M = 1.0  # C4: position error RMS (m) over the metrics window above which the mission was not flown
+MAX_ATT_RMS_DEG = 30.0  # C4: the same for the attitude error RMS (deg)
 
 
 def severity_level(severity: int) -> str:
@@ -74,7 +103,7 @@ def vehicle_view(v: VehicleStatus | None, landed_state: int) -> VehicleView:
     landed = None if landed_state == 0 else landed_state == MAV_LANDED_STATE_ON_GROUND
     ready = v.system_status in (3, 4)  # MAV_STATE_STANDBY, MAV_STATE_ACTIVE
     return VehicleView(armed=v.armed, offboard=v.is_offboard, landed=landed, ready=ready, status=v.status_name,
-                       mode=v.mode_name)
+                       mode=v.mode_name, heartbeat_t=v.received)
 
 
 @dataclass(frozen=True)
@@ -96,14 +125,32 @@ class TickOutput:
 
 @dataclass
 class FlightResult:
-    """How a flight ended (filled by :class:`Flight`)."""
+    """How a flight ended (filled by :class:`Flight`).
+
+    Attributes:
+        ok: the mission was flown (lifecycle DONE, and the metrics say it flew, module docstring).
+        error: why not (one line).
+        vehicle_lost: nothing heard from the vehicle's autopilot for the heartbeat timeout.
+        stale_state: no state sample for the stale limit while the vehicle was still heard.
+        left_offboard: the mode the vehicle switched to by itself in flight ("" if it did not).
+        interrupted: Ctrl-C.
+        refusals, warnings: the vehicle's refusals and warnings (warnings: at most
+            :data:`MAX_WARNINGS`, then one line with the count of the rest).
+        rejected: input the link rejected during the flight, by reason
+            (:meth:`companion.link.MavLink.rejected_counts`; filled by the session).
+        texts_not_shown: vehicle STATUSTEXTs held back by the rate limit.
+    """
 
     ok: bool = False
     error: str = ""
     vehicle_lost: bool = False
+    stale_state: bool = False
+    left_offboard: str = ""
     interrupted: bool = False
     refusals: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    rejected: dict[str, int] = field(default_factory=dict)
+    texts_not_shown: int = 0
 
 
 class Flight:
@@ -156,6 +203,13 @@ class Flight:
         # Loss of control authority (companion.safety.AuthorityMonitor): motors mode only.
         self.authority = AuthorityMonitor(airframe.mass, airframe.gravity) if self.mode is OutputMode.MOTORS else None
         self.authority_loss: AuthorityLoss | None = None
+        self._texts = console.RateLimit(TEXT_RATE_HZ, TEXT_BURST)
+        self._warnings_dropped = 0
+        # C12: when our OFFBOARD was confirmed (monotonic s of its ACK or of a heartbeat showing it).
+        self._offboard_at: float | None = None
+        # C4: highest the vehicle rose above the take-off ground in the mission, lowest the reference was (m).
+        self.mission_height_max = -math.inf
+        self.mission_ref_height_min = math.inf
 
     # -- events -------------------------------------------------------------------------
 
@@ -198,21 +252,33 @@ class Flight:
             self._seen_armed = vehicle.armed
 
     def handle_event(self, ev: LinkEvent) -> None:
-        """Show refusals and warnings to the user (and the flight view); pass ACKs to the sequencer."""
+        """Show refusals and warnings to the user (and the flight view); pass ACKs to the sequencer.
+
+        STATUSTEXTs (already joined and sanitised by the link) are printed at most
+        :data:`TEXT_RATE_HZ` a second; the ones held back are counted, and the next
+        line shown says how many.
+        """
         if ev.kind == "ack":
             if not ev.accepted and ev.result != 5:  # 5 = MAV_RESULT_IN_PROGRESS
                 msg = f"vehicle refused {command_name(ev.command)}: {result_name(ev.result)}"
                 self.result.refusals.append(msg)
                 console.warn(msg)
                 self.note(msg, "WARN")
+            if (ev.command == MAV_CMD_DO_SET_MODE and ev.accepted and self._offboard_at is None
+                    and self.sequencer.phase == Phase.OFFBOARD):
+                self._offboard_at = ev.received
             self.sequencer.on_ack(ev.command, ev.result, result_name(ev.result))
         elif ev.kind == "text":
-            line = f"vehicle says {ev.describe()}"
-            if ev.severity <= MAV_SEVERITY_WARNING:
-                self.result.warnings.append(ev.text)
-                console.warn(line)
-            else:
-                console.info(line)
+            warning = ev.severity <= MAV_SEVERITY_WARNING
+            if warning:
+                if len(self.result.warnings) < MAX_WARNINGS:
+                    self.result.warnings.append(ev.text)
+                else:
+                    self._warnings_dropped += 1
+            if self._texts.allow(ev.received):
+                held = self._texts.take_held()
+                line = f"vehicle says {ev.describe()}" + (f" ({held} more not shown)" if held else "")
+                (console.warn if warning else console.info)(line)
             if not self.vehicle_recorded:
                 self.note(f"vehicle: {ev.text}", severity_level(ev.severity))
 
@@ -230,16 +296,37 @@ class Flight:
             self.result.error = reason
 
     def check_safety(self, state_age: float, heartbeat_age: float) -> Verdict:
-        """Apply the safety rules; ends the flight on a stale state or a lost heartbeat."""
+        """Apply the safety rules; ends the flight on a stale state or a lost vehicle.
+
+        ``heartbeat_age``: seconds since the vehicle's autopilot last sent anything
+        (:meth:`companion.link.MavLink.heartbeat_age`, C6); ``state_age``: since the
+        last state sample (s, wall).
+        """
         verdict = self.safety.check(state_age, heartbeat_age)
         if verdict is Verdict.HEARTBEAT_LOST and not self.finished:
-            self.fail(f"vehicle lost: no heartbeat for {self.safety.config.heartbeat_timeout_s:g} s", vehicle_lost=True)
+            self.fail(f"vehicle lost: no heartbeat for {self.safety.config.heartbeat_timeout_s:g} s and no other "
+                      "message from its autopilot either", vehicle_lost=True)
         elif verdict is Verdict.STATE_STALE and not self.finished and self.sequencer.phase != Phase.WAIT_STATE:
+            self.result.stale_state = True
             self.fail(
-                f"no vehicle state for {self.safety.stale_limit:g} s: stopped the offboard stream, "
-                "the vehicle's failsafe takes over"
+                f"stale state: no vehicle state for {self.safety.stale_limit:g} s (the vehicle itself last heard "
+                f"{heartbeat_age:.1f} s ago): stopped the offboard stream, the vehicle's failsafe takes over"
             )
         return verdict
+
+    def _check_offboard(self, vehicle: VehicleView) -> None:
+        """End the flight when the vehicle left Offboard by itself (module docstring, C12)."""
+        seq = self.sequencer
+        t_hb = vehicle.heartbeat_t
+        if vehicle.offboard:
+            if self._offboard_at is None and seq.phase in (Phase.OFFBOARD, Phase.ARM, *FLYING_PHASES):
+                self._offboard_at = t_hb
+            return
+        if vehicle.offboard is False and seq.flying and self._offboard_at is not None and t_hb > self._offboard_at:
+            mode = vehicle.mode or "another mode"
+            self.result.left_offboard = vehicle.mode or "?"
+            self.fail(f"the vehicle left OFFBOARD for {mode} by itself during {seq.phase.value} (its failsafe, "
+                      "RC or a ground station took over): flight ended, set-points stopped, control not taken back")
 
     def tick(self, now: float, state: StateEstimate | None, vehicle: VehicleView) -> TickOutput:
         """One control tick at ``now`` (s, the sequencer's clock) with the freshest ``state``."""
@@ -254,10 +341,18 @@ class Flight:
                 self._record_state(state)
         if self.recorder is not None:
             self._note_vehicle(vehicle)
+        if not self.finished:
+            self._check_offboard(vehicle)
         plan = self.sequencer.tick(now, state, vehicle)  # phase changes reach the view via _sequencer_log
         self._last_phase = plan.phase
         if not plan.stream:
             return TickOutput(None, plan.commands, plan)
+        if plan.mission_time is not None and state is not None:
+            ground = self.sequencer.ground_z  # NED: height = ground_z - z
+            self.mission_height_max = max(self.mission_height_max, ground - float(state.position[2]))
+            if plan.reference is not None:
+                self.mission_ref_height_min = min(self.mission_ref_height_min,
+                                                  ground - float(plan.reference.position[2]))
         if plan.reset_controller:
             self.stack.reset()
             self._last_step_t = None
@@ -341,14 +436,40 @@ class Flight:
         window = min(self.scenario.metrics_window, self.sequencer.config.duration)
         return self.metrics.metrics(window)
 
+    def not_flown(self) -> str:
+        """Why the mission's metrics say the vehicle did not fly it ("" if they do not; module docstring, C4)."""
+        m = self.mission_metrics()
+        if m.n == 0:
+            return ""
+        if (self.mission_ref_height_min >= 2.0 * MIN_FLIGHT_HEIGHT_M
+                and self.mission_height_max < MIN_FLIGHT_HEIGHT_M):
+            return (f"the vehicle never left the ground: at most {max(self.mission_height_max, 0.0):.2f} m above "
+                    f"its take-off point during the mission, the reference at least "
+                    f"{self.mission_ref_height_min:.2f} m (not flown)")
+        if math.isfinite(m.pos_rms_m) and m.pos_rms_m > MAX_POS_RMS_M:
+            return (f"the vehicle did not fly the mission: position error RMS {m.pos_rms_m:.2f} m over the last "
+                    f"{m.window_s:g} s, above the {MAX_POS_RMS_M:g} m of a flown mission")
+        if math.isfinite(m.att_rms_deg) and m.att_rms_deg > MAX_ATT_RMS_DEG:
+            return (f"the vehicle did not fly the mission: attitude error RMS {m.att_rms_deg:.1f} deg over the last "
+                    f"{m.window_s:g} s, above the {MAX_ATT_RMS_DEG:g} deg of a flown mission")
+        return ""
+
     def finish(self, interrupted: bool = False) -> FlightResult:
-        """Close the result: ok when the lifecycle reached DONE."""
+        """Close the result: ok when the lifecycle reached DONE and the metrics say it flew (C4)."""
         r = self.result
         r.interrupted = interrupted or r.interrupted
         r.ok = self.sequencer.phase == Phase.DONE and not r.interrupted and not self.sequencer.error
         if not r.error and self.sequencer.error:
             r.error = self.sequencer.error
+        if r.ok and (why := self.not_flown()):
+            r.ok = False
+            r.error = why
         if not r.ok and not r.error:
             r.error = "interrupted" if r.interrupted else f"flight ended in phase {self.sequencer.phase.value}"
         r.warnings.extend(self.sequencer.warnings)
+        if self._warnings_dropped:
+            r.warnings.append(f"... and {self._warnings_dropped} more vehicle warnings")
+        r.texts_not_shown = self._texts.held_total
+        if r.texts_not_shown:
+            console.info(f"{r.texts_not_shown} vehicle messages were not shown (at most {TEXT_RATE_HZ:g} a second)")
         return r

@@ -20,15 +20,50 @@ Jobs (docs/CONTRACTS.md "The wire"):
 * send setpoints: ``SET_ACTUATOR_CONTROL_TARGET`` (139, our vehicle's documented
   extension) and ``SET_ATTITUDE_TARGET`` (82).
 
+Liveness (issue 9, C6): the vehicle counts as there while *any* message from
+its autopilot component (its sysid and compid, past the signing gate) keeps
+arriving, not only its 1 Hz HEARTBEAT: two lost heartbeats in a row must not
+end a flight whose 100 Hz state stream is fine. :meth:`MavLink.heartbeat_age`
+is that age (the safety rules' "vehicle lost"); the HEARTBEAT alone still sets
+the mode and the armed state, and :meth:`MavLink.last_heartbeat_age` is its own age.
+
+Destinations (C5): on a ``udpin`` link pymavlink would send everything to every
+address that ever sent it a datagram. We send set-points, commands and
+everything else only to the vehicle's address (the source of the datagrams that
+carry the vehicle's own frames); it moves only when the current one has been
+silent for :data:`VEHICLE_ADDRESS_SWITCH_S` (a restarted vehicle, a proxy). Our
+HEARTBEAT alone also goes to at most :data:`MAX_HEARTBEAT_PEERS` other recent
+senders (forgotten after :data:`PEER_EXPIRY_S` of silence), so that a GCS or a
+test port sees a live companion; a stranger gets at most one small datagram a
+second, however much it sends.
+
+Rejected input (C8, C9) is counted by reason (:meth:`MavLink.rejected_counts`):
+malformed packets (bad CRC, length, truncated), signing refusals, state
+messages (ODOMETRY, ATTITUDE_QUATERNION, LOCAL_POSITION_NED) from another
+component than the vehicle's autopilot, in unknown frames, unusable (a zero
+quaternion), or whose stamp jumps more than :data:`MAX_STAMP_JUMP_S` from the last
+accepted one (a spoofed future stamp would jump the lockstep flight clock). A
+warning line says so at most once per :data:`REJECT_REPORT_S`, with the count
+since the last line; the flight summary has the counts of the flight.
+
+STATUSTEXT (C14, C8): MAVLink 2 chunks a text longer than 50 characters (common.xml
+STATUSTEXT ``id`` / ``chunk_seq``; PX4 ``src/modules/mavlink/streams/STATUSTEXT.hpp``
+sends its long ``mavlink_log`` texts that way): chunks of one ``id`` are joined
+(a chunk shorter than 50 characters is the last), at most
+:data:`STATUSTEXT_MAX_PENDING` texts at a time and :data:`STATUSTEXT_MAX_CHUNKS`
+chunks each; an incomplete one is handed on after :data:`STATUSTEXT_FLUSH_S`
+marked ``[incomplete]``. Every text is sanitised (:func:`sanitize_text`: control
+and format characters escaped, bounded length) before anyone prints it.
+
 Signing (``signing=`` a :class:`mavsign.SigningKey`, CLI ``--signing-key``): we
 sign everything we send (pymavlink's signing, ``link_id`` 0, timestamp from the
 wall clock) and dispatch only what :class:`mavsign.Verifier` accepts from the
 vehicle: correctly signed, newer than the last frame of its stream, or unsigned
 RADIO_STATUS. Everything else is counted (:attr:`MavLink.signing_counters`) and
-dropped before it can touch the vehicle state, the ACKs or the STATUSTEXTs. On a
-``udpin`` link pymavlink sends to every address that ever sent it a datagram;
-with signing on, an address becomes a destination only once a correctly signed
-frame came from it (nobody without the key can make us stream to them). Without
+dropped before it can touch the vehicle state, the ACKs or the STATUSTEXTs. With
+signing on, an address becomes the vehicle's or a heartbeat peer only once a
+correctly signed frame came from it (nobody without the key can make us send to
+them). Without
 a key, a vehicle that signs is noticed (:attr:`MavLink.signed_frames_seen`) so
 that a silent vehicle can be explained.
 
@@ -62,6 +97,7 @@ mavlink = mavutil.mavlink
 
 import numpy as np  # noqa: E402
 
+from companion import console  # noqa: E402
 from companion.state_estimate import AttitudePositionFuser, StateEstimate, make_state  # noqa: E402
 from mavsign import (  # noqa: E402
     SigningCounters,
@@ -90,6 +126,23 @@ TYPEMASK_YAW_RATE_IGNORE = 4
 TYPEMASK_THROTTLE_IGNORE = 64
 TYPEMASK_ATTITUDE_IGNORE = 128
 
+# Destinations of a udpin link (module docstring, C5).
+VEHICLE_ADDRESS_SWITCH_S = 1.0  # the vehicle's address moves only after this long without its frames (s)
+MAX_HEARTBEAT_PEERS = 4  # other senders that get our HEARTBEAT
+PEER_EXPIRY_S = 5.0  # a peer silent this long gets nothing more (s)
+
+# Rejected input (C8, C9).
+MAX_STAMP_JUMP_S = 1.0  # a state stamp this far (s, vehicle time) from the last accepted one is rejected...
+STAMP_REANCHOR_S = 1.0  # ...unless no state was accepted for this long (s, wall): a real gap, take the new time
+REJECT_REPORT_S = 1.0  # at most one "rejected input" line this often (s)
+
+# STATUSTEXT chunks (C14).
+STATUSTEXT_LEN = 50
+STATUSTEXT_FLUSH_S = 1.0  # an incomplete chunked text is handed on after this long (s, wall)
+STATUSTEXT_MAX_PENDING = 8
+STATUSTEXT_MAX_CHUNKS = 20  # 1000 characters
+TEXT_MAX_CHARS = 1000
+
 MSG_ID = {
     "HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
     "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331, "ACTUATOR_OUTPUT_STATUS": 375,
@@ -110,6 +163,23 @@ def result_name(result: int) -> str:
     """``MAV_RESULT_...`` name of a COMMAND_ACK result (or the number)."""
     entry = mavlink.enums["MAV_RESULT"].get(int(result))
     return entry.name if entry is not None else f"result {result}"
+
+
+def sanitize_text(text: str, limit: int = TEXT_MAX_CHARS) -> str:
+    """``text`` safe to print: control and format characters escaped (``\\x1b``), at most ``limit`` characters.
+
+    A vehicle's (or a spoofer's) STATUSTEXT must not drive the user's terminal
+    (escape sequences, carriage returns, bidirectional overrides).
+    """
+    out = []
+    for ch in text[: limit + 1]:
+        if ch.isprintable():
+            out.append(ch)
+        else:
+            o = ord(ch)
+            out.append(f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}")
+    clean = "".join(out)
+    return clean if len(text) <= limit else clean[:limit] + "..."
 
 
 def px4_mode_name(custom_mode: int) -> str:
@@ -281,6 +351,21 @@ class MavLink:
         self.verifier: Verifier | None = None
         self.signed_frames_seen = 0
         self._last_src: Any = None
+        # C6: monotonic time (s) of the last message from the vehicle's autopilot component.
+        self.vehicle_heard = -math.inf
+        # C5: where we send (udpin), see the module docstring.
+        self.vehicle_address: Any = None
+        self._vehicle_address_heard = -math.inf
+        self._peers: collections.OrderedDict[Any, float] = collections.OrderedDict()
+        self._peer_lock = threading.Lock()
+        # C8, C9: rejected input by reason (malformed packets stay in bad_packets).
+        self._rejected: collections.Counter[str] = collections.Counter()
+        self._reported: dict[str, int] = {}
+        self._report_at = -math.inf
+        # C7: arrival times (monotonic s) of the vehicle's messages by id, for stream rates.
+        self._arrivals: dict[int, collections.deque[float]] = {}
+        # C14: chunked STATUSTEXTs being joined, by (sysid, compid, id).
+        self._chunks: dict[tuple[int, int, int], _PendingText] = {}
 
     # -- connection -------------------------------------------------------------------
 
@@ -306,17 +391,18 @@ class MavLink:
         if self.signing is not None:
             configure_sender(self._conn.mav, self.signing, link_id=0)
             self.verifier = Verifier(self.signing)
-            if self.url.kind == "udpin":
-                self._pin_udp_destinations()
+        if self.url.kind == "udpin":
+            self._pin_udp_destinations()
         return self
 
     def _pin_udp_destinations(self) -> None:
-        """udpin: read datagrams ourselves so that only verified senders become destinations.
+        """udpin: read and send datagrams ourselves, to the vehicle only (module docstring, C5).
 
-        pymavlink's ``mavudp.recv`` adds every sender to ``clients`` (whom ``write``
-        sends to). Ours records the sender instead; :meth:`pump` adds it once a
-        frame from it passed the signature check. While the parser still holds a
-        whole frame, no new datagram is read, so each frame is attributed to the
+        pymavlink's ``mavudp.recv`` adds every sender to ``clients`` and
+        ``mavudp.write`` sends everything to all of them. Our ``recv`` records the
+        sender of each datagram; :meth:`_dispatch` makes it the vehicle's address
+        when the datagram carried the vehicle's frame. While the parser still holds
+        a whole frame, no new datagram is read, so each frame is attributed to the
         datagram it came in.
         """
         conn = self._conn
@@ -332,16 +418,59 @@ class MavLink:
                     return ""
                 raise
             self._last_src = addr
+            if self.verifier is None and addr != self.vehicle_address:
+                self._note_peer(addr)
             return data
 
+        def write(buf: bytes) -> None:
+            dest = self.vehicle_address
+            targets = [] if dest is None else [dest]
+            if _is_heartbeat(buf):
+                targets += [a for a in self._live_peers() if a != dest]
+            for addr in targets:
+                try:
+                    conn.port.sendto(buf, addr)
+                except OSError:
+                    pass  # e.g. ECONNREFUSED while a peer is down; pymavlink ignores these too
+
         conn.recv = recv
+        conn.write = write
+
+    def _note_peer(self, addr: Any) -> None:
+        """A sender that gets our HEARTBEAT (bounded, most recent kept)."""
+        with self._peer_lock:
+            peers = self._peers
+            peers[addr] = time.monotonic()
+            peers.move_to_end(addr)
+            while len(peers) > MAX_HEARTBEAT_PEERS:
+                peers.popitem(last=False)
+
+    def _live_peers(self) -> list[Any]:
+        limit = time.monotonic() - PEER_EXPIRY_S
+        with self._peer_lock:
+            for addr in [a for a, t in self._peers.items() if t < limit]:
+                del self._peers[addr]
+            return list(self._peers)
 
     def _trust_source(self) -> None:
-        conn = self._conn
+        """Signing: a verified sender may get our HEARTBEAT."""
         addr = self._last_src
-        if addr is not None and getattr(conn, "udp_server", False) and addr not in conn.clients:
-            conn.clients.add(addr)
-            conn.clients_last_alive[addr] = time.time()
+        if addr is not None and self.url.kind == "udpin" and addr != self.vehicle_address:
+            self._note_peer(addr)
+
+    def _heard_vehicle(self, now: float) -> None:
+        """A frame of the vehicle's autopilot component arrived (liveness, and its address on udpin)."""
+        self.vehicle_heard = now
+        addr = self._last_src
+        if addr is None or self.url.kind != "udpin":
+            return
+        if addr == self.vehicle_address:
+            self._vehicle_address_heard = now
+        elif self.vehicle_address is None or now - self._vehicle_address_heard > VEHICLE_ADDRESS_SWITCH_S:
+            self.vehicle_address = addr
+            self._vehicle_address_heard = now
+            with self._peer_lock:
+                self._peers.pop(addr, None)
 
     @property
     def signing_counters(self) -> SigningCounters | None:
@@ -377,6 +506,8 @@ class MavLink:
         self.vehicle = None
         self.latest_state = None
         self.odometry_seen = False
+        self.vehicle_heard = -math.inf
+        self.vehicle_address = None
         self._fuser = AttitudePositionFuser()
 
     def now(self) -> float:
@@ -384,9 +515,45 @@ class MavLink:
         return time.monotonic()
 
     def heartbeat_age(self, now: float | None = None) -> float:
-        """Seconds since the vehicle's last HEARTBEAT (inf if never)."""
+        """Seconds since the vehicle's autopilot last spoke: its HEARTBEAT or any other message (inf if never).
+
+        The liveness the safety rules judge "vehicle lost" by (module docstring, C6).
+        """
+        if self.vehicle is None:
+            return math.inf
+        return (time.monotonic() if now is None else now) - self.vehicle_heard
+
+    def last_heartbeat_age(self, now: float | None = None) -> float:
+        """Seconds since the vehicle's last HEARTBEAT itself (inf if never)."""
         v = self.vehicle
         return math.inf if v is None else (time.monotonic() if now is None else now) - v.received
+
+    def stream_rate(self, msg_id: int, window_s: float = 1.0, now: float | None = None) -> float:
+        """Rate (Hz) at which message ``msg_id`` arrived from the vehicle over the last ``window_s`` s.
+
+        Counts at most the last 64 arrivals, so rates above ``64 / window_s`` are
+        estimated from the span of those 64.
+        """
+        q = self._arrivals.get(int(msg_id))
+        if not q:
+            return 0.0
+        t = time.monotonic() if now is None else now
+        arrivals = list(q)  # one C call: atomic against the reader thread's appends
+        times = [x for x in arrivals if x > t - window_s]
+        if len(arrivals) == q.maxlen and len(times) == len(arrivals) and times[-1] > times[0]:
+            return (len(times) - 1) / (times[-1] - times[0])  # all 64 inside the window: their span
+        return len(times) / window_s
+
+    def rejected_counts(self) -> dict[str, int]:
+        """Rejected input since the link opened, by reason (module docstring); reasons with 0 left out."""
+        out = {"malformed packets": self.bad_packets, **self._rejected}
+        c = self.signing_counters
+        if c is not None:
+            out["signing"] = c.rejected
+        return {k: int(v) for k, v in out.items() if v}
+
+    def _reject(self, reason: str) -> None:
+        self._rejected[reason] += 1
 
     def state_age(self, now: float | None = None) -> float:
         """Seconds since the last state sample arrived (inf if never)."""
@@ -427,11 +594,28 @@ class MavLink:
             try:
                 st = self._dispatch(msg)
             except Exception:  # a well-formed frame with fields we cannot use (e.g. a zero quaternion)
-                self.bad_packets += 1
+                self._reject(f"unusable {msg.get_type()}")
                 continue
             if st is not None:
                 states.append(st)
+        now = time.monotonic()
+        if self._chunks:
+            self._flush_texts(now)
+        if now - self._report_at >= REJECT_REPORT_S:
+            self._report_rejections(now)
         return states
+
+    def _report_rejections(self, now: float) -> None:
+        """One warning line with what was rejected since the last one (at most every REJECT_REPORT_S)."""
+        counts = self.rejected_counts()
+        new = {k: v - self._reported.get(k, 0) for k, v in counts.items() if v > self._reported.get(k, 0)}
+        if not new:
+            return
+        self._reported = counts
+        self._report_at = now
+        what = ", ".join(f"{n} {k}" for k, n in sorted(new.items()))
+        console.warn(f"rejected input from {self.url}: {sum(new.values())} since the last report ({what}); "
+                     f"{sum(counts.values())} in all")
 
     def _next_message(self, conn: Any, per_datagram: bool) -> Any:
         """The next message, or None when nothing more has arrived.
@@ -507,18 +691,33 @@ class MavLink:
                 )
                 if v is None:
                     self._conn.mav.srcSystem = src_sys  # our sysid = the vehicle's (CONTRACTS)
+                self._heard_vehicle(now)
             return None
         v = self.vehicle
         if v is None or src_sys != v.sysid:
             return None
+        own = src_comp == v.compid
+        if own:
+            self._heard_vehicle(now)
+            q = self._arrivals.get(msg.get_msgId())
+            if q is None:
+                q = self._arrivals[msg.get_msgId()] = collections.deque(maxlen=64)
+            q.append(now)
         if mtype == "ODOMETRY":
+            if not own:
+                self._reject("state from another component")  # C9: only the autopilot's state flies us
+                return None
             st = decode_odometry(msg, now)
             if st is None:
+                self._reject("state in unknown frames")
                 return None
             self.odometry_seen = True
             return self._new_state(st)
         if mtype == "ATTITUDE_QUATERNION":
             if self.odometry_seen:
+                return None
+            if not own:
+                self._reject("state from another component")
                 return None
             st = self._fuser.attitude(
                 msg.time_boot_ms * 1e-3, np.array((msg.q1, msg.q2, msg.q3, msg.q4)),
@@ -526,6 +725,9 @@ class MavLink:
             )
             return self._new_state(st) if st is not None else None
         if mtype == "LOCAL_POSITION_NED":
+            if not own:
+                self._reject("state from another component")
+                return None
             self._fuser.position(msg.time_boot_ms * 1e-3, np.array((msg.x, msg.y, msg.z)),
                                  np.array((msg.vx, msg.vy, msg.vz)))
             return None
@@ -534,8 +736,7 @@ class MavLink:
                 self.events.append(LinkEvent("ack", now, command=msg.command, result=msg.result))
             return None
         if mtype == "STATUSTEXT":
-            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
-            self.events.append(LinkEvent("text", now, severity=msg.severity, text=text.rstrip("\x00")))
+            self._statustext(msg, src_sys, src_comp, now)
             return None
         if mtype == "EXTENDED_SYS_STATE":
             self.landed_state = msg.landed_state
@@ -548,7 +749,55 @@ class MavLink:
             return None
         return None
 
-    def _new_state(self, st: StateEstimate) -> StateEstimate:
+    def _statustext(self, msg: Any, src_sys: int, src_comp: int, now: float) -> None:
+        """One STATUSTEXT (chunk): queue the text, or join it with its other chunks (module docstring)."""
+        text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+        text = text.split("\x00", 1)[0]
+        text_id = int(getattr(msg, "id", 0) or 0)
+        if text_id == 0:  # common.xml: "the only chunk in the sequence ... emitted immediately"
+            self._emit_text(msg.severity, text, now)
+            return
+        seq = int(getattr(msg, "chunk_seq", 0) or 0)
+        if seq >= STATUSTEXT_MAX_CHUNKS:
+            self._reject("statustext chunks beyond the limit")
+            return
+        key = (src_sys, src_comp, text_id)
+        p = self._chunks.get(key)
+        if p is not None and seq in p.parts:  # the id came round again: a new text
+            self._flush_text(key)
+            p = None
+        if p is None:
+            if len(self._chunks) >= STATUSTEXT_MAX_PENDING:
+                self._flush_text(min(self._chunks, key=lambda k: self._chunks[k].since))
+            p = self._chunks[key] = _PendingText(msg.severity, now)
+        p.parts[seq] = text
+        # common.xml: a null in the text marks the last chunk (pymavlink cuts there, one character per byte)
+        if len(text) < STATUSTEXT_LEN:
+            p.last = seq if p.last is None else min(p.last, seq)
+        if p.last is not None and all(k in p.parts for k in range(p.last + 1)):
+            del self._chunks[key]
+            self._emit_text(p.severity, "".join(p.parts[k] for k in range(p.last + 1)), now)
+
+    def _flush_text(self, key: tuple[int, int, int]) -> None:
+        p = self._chunks.pop(key)
+        joined = "".join(p.parts.get(k, "...") for k in range(max(p.parts) + 1))
+        self._emit_text(p.severity, joined + " [incomplete]", time.monotonic())
+
+    def _flush_texts(self, now: float) -> None:
+        for key in [k for k, p in self._chunks.items() if now - p.since > STATUSTEXT_FLUSH_S]:
+            self._flush_text(key)
+
+    def _emit_text(self, severity: int, text: str, now: float) -> None:
+        self.events.append(LinkEvent("text", now, severity=int(severity), text=sanitize_text(text)))
+
+    def _new_state(self, st: StateEstimate) -> StateEstimate | None:
+        last = self.latest_state
+        if (last is not None and abs(st.t - last.t) > MAX_STAMP_JUMP_S
+                and st.received - last.received < STAMP_REANCHOR_S):
+            # C9: a state far from the stream's time while the stream is alive is not the vehicle's
+            # (a spoofed stamp would jump the lockstep flight clock and every later tick would be ignored).
+            self._reject("state stamp jump")
+            return None
         self.latest_state = st
         self.state_count += 1
         cb = self.on_state
@@ -671,6 +920,23 @@ class MavLink:
     def time_boot_ms(self) -> int:
         """Our boot clock in ms (the stamp of real-time SET_ATTITUDE_TARGET)."""
         return int((time.monotonic() - self.boot_time) * 1000.0)
+
+
+def _is_heartbeat(buf: bytes) -> bool:
+    """Whether a packed MAVLink 1/2 frame is a HEARTBEAT (message id 0)."""
+    if len(buf) >= 10 and buf[0] == 0xFD:
+        return buf[7] == 0 and buf[8] == 0 and buf[9] == 0
+    return len(buf) >= 6 and buf[0] == 0xFE and buf[5] == 0
+
+
+@dataclass
+class _PendingText:
+    """A chunked STATUSTEXT being joined: severity, when its first chunk came (monotonic s), chunks by seq."""
+
+    severity: int
+    since: float
+    parts: dict[int, str] = field(default_factory=dict)
+    last: int | None = None
 
 
 @dataclass

@@ -19,6 +19,14 @@ Keys (stable; tests and scripts read them):
 * ``signing``: null without ``--signing-key``, else the vehicle frames by verdict
   (``accepted``, ``unsigned_allowed``, ``rejected``, ``unsigned``, ``bad_signature``,
   ``replayed``; :class:`mavsign.SigningCounters`);
+* ``lost``: null, ``"vehicle"`` (nothing heard from its autopilot for the heartbeat
+  timeout) or ``"state"`` (its state stream went stale while it was still heard);
+  ``left_offboard``: null, or the mode the vehicle switched to by itself in flight
+  (``AUTO.LOITER`` = Hold), which ended the flight;
+* ``rejected``: input the link rejected during the flight, by reason (malformed
+  packets, signing, state from another component, state stamp jump, ...; empty
+  when none), see :meth:`companion.link.MavLink.rejected_counts`;
+  ``vehicle_texts_not_shown``: vehicle STATUSTEXTs held back by the print rate limit;
 * ``authority_loss``: null, or the loss of control authority that ended the flight
   (``t``, ``action`` land/terminate, ``reason``, ``attitude_error_deg``,
   ``thrust_error_n``, ``saturated_fraction``; :class:`companion.safety.AuthorityLoss`).
@@ -88,6 +96,16 @@ def format_table(summary: dict[str, Any]) -> str:
     ]
     if s.get("refusals"):
         rows.append(("vehicle refusals", str(len(s["refusals"]))))
+    if s.get("left_offboard"):
+        rows.append(("vehicle left offboard for", str(s["left_offboard"])))
+    if s.get("lost"):
+        rows.append(("lost", "the vehicle" if s["lost"] == "vehicle" else "its state stream (vehicle still heard)"))
+    if "rejected" in s:
+        rej = s.get("rejected") or {}
+        rows.append(("rejected input", f"{sum(rej.values())}" + (
+            " (" + ", ".join(f"{n} {k}" for k, n in sorted(rej.items())) + ")" if rej else "")))
+    if s.get("vehicle_texts_not_shown"):
+        rows.append(("vehicle messages not shown", f"{s['vehicle_texts_not_shown']} (rate limit)"))
     rec = s.get("recording")
     if "recording" in s and not rec:
         rows.append(("recording", "none (--rerun off)"))

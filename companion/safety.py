@@ -10,8 +10,12 @@ Rules (the team's issue, item 5):
   only go stale if the vehicle process stalls or dies; the same wall-clock
   rule applies there with ``lockstep_stale_s`` (1.0 s, the vehicle's own
   ``lockstep_timeout``) so that a loaded machine does not trip it.
-* **Lost heartbeat**: no HEARTBEAT from the autopilot for ``heartbeat_timeout_s``
-  (3 s, MAVSDK's and QGC's timeout). The vehicle is gone: the flight ends; the
+* **Lost vehicle**: nothing from the autopilot for ``heartbeat_timeout_s`` (3 s,
+  MAVSDK's and QGC's heartbeat timeout): no HEARTBEAT *and* no other message from
+  its component (:meth:`companion.link.MavLink.heartbeat_age`). The HEARTBEAT
+  alone comes at 1 Hz, so two lost in a row crossed the limit on a lossy link
+  while the 100 Hz state stream was fine (issue 9, C6); any message of the
+  autopilot proves it alive as well. The vehicle is gone: the flight ends; the
   CLI then exits non-zero (``--on-loss exit``) or waits for it to come back
   (``--on-loss reconnect``, the daemon's default).
 * **Non-finite output**: a setpoint with a NaN or inf is never sent; it ends the
@@ -88,7 +92,7 @@ class SafetyConfig:
     Attributes:
         stale_state_s: no state for this long stops the stream (real time).
         lockstep_stale_s: the same in lockstep (see module docstring).
-        heartbeat_timeout_s: no autopilot heartbeat for this long = vehicle lost.
+        heartbeat_timeout_s: nothing from the autopilot (heartbeat or any message) for this long = vehicle lost.
     """
 
     stale_state_s: float = 0.2
@@ -115,7 +119,7 @@ class SafetyMonitor:
         self.stale_limit = self.config.lockstep_stale_s if lockstep else self.config.stale_state_s
 
     def check(self, state_age: float, heartbeat_age: float) -> Verdict:
-        """Verdict for a state ``state_age`` s old and a heartbeat ``heartbeat_age`` s old."""
+        """Verdict for a state ``state_age`` s old and the autopilot last heard ``heartbeat_age`` s ago."""
         if heartbeat_age > self.config.heartbeat_timeout_s:
             return Verdict.HEARTBEAT_LOST
         if state_age > self.stale_limit:

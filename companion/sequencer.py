@@ -123,7 +123,9 @@ class VehicleView:
 
     ``mode`` is the PX4 flight mode name of the HEARTBEAT (e.g. ``OFFBOARD``,
     ``AUTO.LAND``; empty when unknown); the sequencer does not use it, the flight
-    log does.
+    log does. ``heartbeat_t``: when that HEARTBEAT arrived (monotonic s, NaN when
+    unknown), so that a heartbeat older than a command's ACK is not taken for the
+    vehicle's answer to it (:class:`companion.flight.Flight`, leaving Offboard).
     """
 
     armed: bool | None = None
@@ -132,6 +134,7 @@ class VehicleView:
     ready: bool | None = None
     status: str = ""
     mode: str = ""
+    heartbeat_t: float = math.nan
 
 
 @dataclass(frozen=True)

@@ -4,15 +4,23 @@ Sequence of one :func:`fly_mission` on an open link:
 
 1. ``SET_MESSAGE_INTERVAL``: ODOMETRY every control period (in lockstep this
    interval *is* the vehicle's tick, docs/CONTRACTS.md), EXTENDED_SYS_STATE at
-   5 Hz (landed state), SYS_STATUS at 2 Hz; each until ACKed. Without ODOMETRY
-   after a second (a real PX4 whose ODOMETRY stream is off), ATTITUDE_QUATERNION
-   and LOCAL_POSITION_NED at the control rate instead.
+   5 Hz (landed state), SYS_STATUS at 2 Hz; each re-sent every
+   :data:`STREAM_RESEND_S` until ACKed, for at most :data:`STREAM_SETUP_BUDGET_S`
+   (issue 9, C7: three tries lost a fifth of the flights at 10-20 % loss). In
+   real time a stream that already arrives at about the rate asked
+   (:data:`STREAM_RATE_TOLERANCE`) counts as set up without its ACK; in lockstep
+   the ACK is needed (the interval is the tick, and before the first set-point
+   nothing streams). Without ODOMETRY after a second (a real PX4 whose ODOMETRY
+   stream is off), ATTITUDE_QUATERNION and LOCAL_POSITION_NED at the control rate instead.
 2. the loop driver (:mod:`companion.loop`) flies the :class:`companion.flight.Flight`;
 3. the summary (:mod:`companion.report`) with the DESIGN 8 metrics and the loop timing.
 
 Exit codes: 0 flown; 1 the flight failed (a refusal, a timeout, divergence, a
-controller failure); 2 a usage or configuration error (CLI); 3 the vehicle or its
-telemetry was lost; 130 interrupted by the user.
+controller failure, the vehicle left Offboard by itself, a flight whose metrics
+show the vehicle did not fly the mission); 2 a usage or configuration error
+(CLI); 3 the vehicle or its telemetry was lost (the summary's ``lost`` says
+which: ``"vehicle"``, nothing heard from it, or ``"state"``, its state stream
+went stale while it was still there); 130 interrupted by the user.
 """
 
 from __future__ import annotations
@@ -44,6 +52,10 @@ EXIT_LINK_LOST = 3
 EXIT_INTERRUPTED = 130
 
 DEFAULT_REALTIME_RATE = 250.0
+
+STREAM_SETUP_BUDGET_S = 5.0  # per stream: keep asking this long (s, wall) before giving up
+STREAM_RESEND_S = 0.5  # re-send an unanswered SET_MESSAGE_INTERVAL this often (s)
+STREAM_RATE_TOLERANCE = 0.5  # real time: arriving at >= this fraction of the rate asked (and <= 1/it) = set up
 
 
 class SessionError(RuntimeError):
@@ -165,18 +177,11 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
     events: list[Any] = []
     wanted = [("ODOMETRY", rate_hz), ("EXTENDED_SYS_STATE", 5.0), ("SYS_STATUS", 2.0)]
     for name, hz in wanted:
-        result = None
-        for _ in range(3):
-            link.request_message_interval(MSG_ID[name], 1e6 / hz)
-            if reader_running:
-                result = _await_reader_ack(link, 511, 1.0, events)
-            else:
-                result = _await_ack(link, 511, 1.0, events)
-            if result is not None:
-                break
+        result = _request_stream(link, name, hz, lockstep, reader_running, events)
         if result is None:
-            raise SessionError(f"the vehicle did not answer SET_MESSAGE_INTERVAL for {name}{link.signing_hint()}",
-                               EXIT_LINK_LOST)
+            raise SessionError(
+                f"the vehicle did not answer SET_MESSAGE_INTERVAL for {name} within {STREAM_SETUP_BUDGET_S:g} s"
+                f"{'' if lockstep else ' and does not stream it'}{link.signing_hint()}", EXIT_LINK_LOST)
         if result != 0 and name == "ODOMETRY" and lockstep:
             raise SessionError("the vehicle refused the ODOMETRY interval needed for lockstep", EXIT_FLIGHT_FAILED)
     # The state stream: ODOMETRY, else ATTITUDE_QUATERNION + LOCAL_POSITION_NED (real PX4 without ODOMETRY).
@@ -193,6 +198,41 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
         link.request_message_interval(MSG_ID["LOCAL_POSITION_NED"], 1e6 / rate_hz)
     events.extend(link.drain_events())
     return events
+
+
+STREAM_ARRIVING = 0  # _request_stream's answer when the stream arrives without an ACK: as good as ACCEPTED
+
+
+def stream_arriving(link: MavLink, msg_id: int, hz: float) -> bool:
+    """The vehicle already streams ``msg_id`` at about ``hz`` (within :data:`STREAM_RATE_TOLERANCE`)."""
+    window = max(1.0, 4.0 / hz)  # at least 4 periods of the stream
+    rate = link.stream_rate(msg_id, window)
+    return STREAM_RATE_TOLERANCE * hz <= rate <= hz / STREAM_RATE_TOLERANCE
+
+
+def _request_stream(link: MavLink, name: str, hz: float, lockstep: bool, reader_running: bool,
+                    events: list[Any]) -> int | None:
+    """Ask for stream ``name`` at ``hz`` until answered (module docstring, C7).
+
+    Returns the ACK's ``MAV_RESULT``, :data:`STREAM_ARRIVING` when (real time only)
+    the stream arrives at about the rate asked without one, or None after
+    :data:`STREAM_SETUP_BUDGET_S` s of neither.
+    """
+    msg_id = MSG_ID[name]
+    deadline = time.monotonic() + STREAM_SETUP_BUDGET_S
+    while True:
+        link.request_message_interval(msg_id, 1e6 / hz)
+        wait = max(0.0, min(STREAM_RESEND_S, deadline - time.monotonic()))
+        if reader_running:
+            result = _await_reader_ack(link, 511, wait, events)
+        else:
+            result = _await_ack(link, 511, wait, events)
+        if result is not None:
+            return result
+        if not lockstep and stream_arriving(link, msg_id, hz):
+            return STREAM_ARRIVING
+        if time.monotonic() >= deadline:
+            return None
 
 
 def _await_reader_ack(link: MavLink, command: int, timeout: float, events: list[Any]) -> int | None:
@@ -255,6 +295,7 @@ def fly_mission(link: MavLink, sc: Scenario, airframe: Airframe, opts: FlyOption
     seq_cfg = SequencerConfig(**{**opts.sequencer.__dict__, "duration": duration})
     if opts.lockstep and reader_running:
         raise SessionError("lockstep needs the socket to itself (no reader thread)")
+    rejected_before = link.rejected_counts()
     events = setup_streams(link, rate, opts.lockstep, reader_running=reader_running)
     flight = Flight(sc, airframe, opts.mode, dt, seq_cfg, SafetyMonitor(opts.safety, lockstep=opts.lockstep),
                     hover_thrust=opts.hover_thrust, recorder=recorder, vehicle_recorded=not opts.rerun_state)
@@ -273,6 +314,9 @@ def fly_mission(link: MavLink, sc: Scenario, airframe: Airframe, opts: FlyOption
             link.start_reader()
         stats = run_realtime(link, flight, rate, interrupt, on_tick=on_tick)
     result = flight.finish(interrupted=bool(interrupt and interrupt.count))
+    now_rejected = link.rejected_counts()
+    result.rejected = {k: v - rejected_before.get(k, 0) for k, v in now_rejected.items()
+                       if v > rejected_before.get(k, 0)}
     if not result.ok and result.error:
         console.error(result.error)
     return summarize(flight, stats, opts, sc, rate, duration, link, recorder)
@@ -322,7 +366,7 @@ def summarize(flight: Flight, stats: LoopStats, opts: FlyOptions, sc: Scenario, 
         mission_flown = 0.0 if flight.metrics.n == 0 else float(flight.metrics.data[-1, 0]) + flight.dt
     if r.interrupted:
         code = EXIT_INTERRUPTED
-    elif r.vehicle_lost or "no vehicle state" in r.error:
+    elif r.vehicle_lost or r.stale_state:
         code = EXIT_LINK_LOST
     elif not r.ok or m.diverged:
         code = EXIT_FLIGHT_FAILED
@@ -355,6 +399,10 @@ def summarize(flight: Flight, stats: LoopStats, opts: FlyOptions, sc: Scenario, 
         "overrides": list(opts.overrides),
         "signing": None if link.signing_counters is None else link.signing_counters.as_dict(),
         "authority_loss": None if flight.authority_loss is None else flight.authority_loss.as_dict(),
+        "lost": "vehicle" if r.vehicle_lost else ("state" if r.stale_state else None),
+        "left_offboard": r.left_offboard or None,
+        "rejected": dict(r.rejected),
+        "vehicle_texts_not_shown": r.texts_not_shown,
     }
     if m.diverged and not r.error:
         summary["error"] = "diverged"
