@@ -51,6 +51,7 @@ from companion import console
 from companion.flight import Flight, TickOutput
 from companion.link import LinkError, MavLink
 from companion.loop import Interrupt
+from companion.memory import release_free_heap
 from companion.outputs import OutputMode
 from companion.session import (
     EXIT_INTERRUPTED,
@@ -323,6 +324,9 @@ class Daemon:
                 if self._pending_fly is not None:
                     code = self._fly(self._pending_fly, server, interrupt, recorder)
                     self._pending_fly = None
+                    # The daemon lives for many flights: give the heap a flight freed back
+                    # to the OS, or glibc keeps it and RSS creeps up (companion.memory).
+                    release_free_heap()
                     if code == EXIT_INTERRUPTED:
                         return code
                     if code == EXIT_LINK_LOST and self._vehicle_lost():
