@@ -145,7 +145,8 @@ def _common(p: argparse.ArgumentParser, rerun_default: str, stale_default: float
     p.add_argument("--stale-timeout", type=positive_float, default=stale_default, metavar="S",
                    help=f"no state for this long stops the stream (default {stale_default:g})")
     p.add_argument("--heartbeat-timeout", type=positive_float, default=3.0, metavar="S",
-                   help="no heartbeat for this long = vehicle lost (default 3)")
+                   help="nothing from the vehicle's autopilot (heartbeat or any other message) for this long = "
+                        "vehicle lost (default 3)")
     p.add_argument("--recording-id", default=None, help="flightview recording id (share it with the vehicle)")
     add_signing_key_option(p, "sign what we send, accept only correctly signed vehicle messages")
     p.add_argument("--quiet", action="store_true", help="only warnings, errors and the summary")

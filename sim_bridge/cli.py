@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any
 
 from mixer.airframe import AirframeError, default_airframe_path, load_airframe
+from px4_control.thrust_mapping import hover_thrust
 from scenario.cli_options import (
     HintingParser,
     add_signing_key_option,
@@ -55,7 +56,7 @@ from scenario.cli_options import (
     positive_float,
 )
 from sim_bridge.geo import DEFAULT_HOME, GeoReference
-from sim_bridge.params import default_table
+from sim_bridge.params import HOVER_THRUST_RANGE, default_table
 from sim_bridge.server import ServerConfig, SimServer
 from sim_bridge.sim import MotorFault, PlantOptions, Simulation
 
@@ -241,6 +242,13 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
         airframe = load_airframe(_resolve_airframe(airframe_ref))
     except AirframeError as err:
         raise UsageError(f"--airframe: {err}") from None
+    hover = hover_thrust(airframe)
+    if not HOVER_THRUST_RANGE[0] <= hover <= HOVER_THRUST_RANGE[1]:
+        # PX4 bounds MPC_THR_HOVER to [0.1, 0.8] (mc_pos_control_params.c): outside it the
+        # position loop has no thrust margin (or no resolution) left, so refuse the frame.
+        raise UsageError(f"--airframe {airframe_ref}: hover thrust {hover:.2f} of full is outside "
+                         f"{HOVER_THRUST_RANGE[0]:g}..{HOVER_THRUST_RANGE[1]:g} (PX4 MPC_THR_HOVER): "
+                         "check mass (kg) and ct (N)")
     dt_us = int(round(physics_dt * 1e6))
     if dt_us < 100 or dt_us > 100_000:
         raise UsageError(f"physics step {physics_dt * 1e3:g} ms outside 0.1..100 ms (--physics-rate 10..10000 Hz)")

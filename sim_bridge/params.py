@@ -47,6 +47,9 @@ from px4_control import position_control as pxp
 from px4_control import rate_control as pxr
 from px4_control.thrust_mapping import hover_thrust
 
+# PX4 mc_pos_control_params.c: MPC_THR_HOVER min 0.1, max 0.8 (normalised thrust).
+HOVER_THRUST_RANGE = (0.1, 0.8)
+
 ParamType = Literal["INT32", "REAL32"]
 
 #: MAV_PARAM_TYPE values of the two PX4 types (MAVLink common.xml).
@@ -230,7 +233,7 @@ def default_specs(airframe: Airframe, sysid: int, airmode: int = 0) -> list[Para
         _real("MPC_TILTMAX_AIR", pxp.MPC_TILTMAX_AIR, 20.0, 89.0, "tilt limit (deg)"),
         _real("MPC_THR_MIN", pxp.MPC_THR_MIN, 0.05, 1.0, "minimum collective thrust (normalized)"),
         _real("MPC_THR_MAX", pxp.MPC_THR_MAX, 0.0, 1.0, "maximum collective thrust (normalized)"),
-        _real("MPC_THR_HOVER", hover_thrust(airframe), 0.1, 0.8, "hover thrust (normalized)"),
+        _real("MPC_THR_HOVER", hover_thrust(airframe), *HOVER_THRUST_RANGE, "hover thrust (normalized)"),
         _real("THR_MDL_FAC", airframe.thr_mdl_fac, 0.0, 1.0, "thrust model factor of the onboard mixer"),
         # mc_att_control
         _real("MC_ROLL_P", ap.p[0], 0.0, 12.0, "roll P ((rad/s)/rad)"),

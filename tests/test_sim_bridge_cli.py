@@ -145,3 +145,19 @@ def test_rerun_recording_of_the_ground_truth(tmp_path: Path) -> None:
 
     summary = str(RrdReader(str(rrd)).stream().collect().summary())
     assert "timelines=['sim_time']" in summary
+
+
+@pytest.mark.parametrize("mass, ok", [(8.0, True), (9.0, False)])
+def test_an_airframe_too_heavy_for_px4_hover_thrust_is_a_clear_error(tmp_path: Path, mass: float, ok: bool) -> None:
+    """quad_x hovers at 0.785 of full thrust with 8 kg and 0.88 with 9 kg: PX4 bounds
+    MPC_THR_HOVER to [0.1, 0.8], so the second is refused in one line, not a traceback."""
+    src = (REPO / "mixer" / "airframes" / "quad_x.toml").read_text()
+    assert "mass = 4.34" in src
+    frame = tmp_path / "frame.toml"
+    frame.write_text(src.replace("mass = 4.34", f"mass = {mass}"))
+    r = run_cli("--instance", "249", "--airframe", str(frame), "--duration", "0.2")
+    assert "Traceback" not in r.stderr
+    if ok:
+        assert r.returncode == 0, r.stderr
+    else:
+        assert r.returncode == 2 and "hover thrust 0.88" in r.stderr and "MPC_THR_HOVER" in r.stderr, r.stderr
