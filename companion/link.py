@@ -108,6 +108,8 @@ from mavsign import (  # noqa: E402
     frame_info,
     refresh_timestamp,
 )
+from mavwire import decode_frame, decoders_for  # noqa: E402
+from mavwire.fast_decode import mavlink2 as _mavwire_dialect  # noqa: E402
 from so3 import matrix_from_quat, quat_normalize  # noqa: E402
 from companion.urls import LinkUrl, UrlError, parse_url  # noqa: E402
 
@@ -147,6 +149,19 @@ MSG_ID = {
     "HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
     "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331, "ACTUATOR_OUTPUT_STATUS": 375,
 }
+
+# What the vehicle sends that we read (module docstring), decoded per datagram by mavwire (one
+# precompiled struct each, CRC with CRC_EXTRA checked, the message object pymavlink builds; the
+# signing gate still judges the raw frame) instead of pymavlink's generic parser: ODOMETRY once per
+# control tick in lockstep, the rest at a few Hz. Anything else, and any datagram that is not
+# exactly one good frame of these types, goes through pymavlink as before. Only when pymavlink's
+# dialect here is the one mavwire decodes (MAVLINK20, common).
+_FAST_RX = decoders_for((
+    mavlink.MAVLink_odometry_message, mavlink.MAVLink_heartbeat_message, mavlink.MAVLink_command_ack_message,
+    mavlink.MAVLink_sys_status_message, mavlink.MAVLink_extended_sys_state_message,
+    mavlink.MAVLink_actuator_output_status_message, mavlink.MAVLink_attitude_quaternion_message,
+    mavlink.MAVLink_local_position_ned_message,
+)) if mavlink is _mavwire_dialect else {}  # fmt: skip
 
 
 class LinkError(RuntimeError):
@@ -361,6 +376,7 @@ class MavLink:
         # C8, C9: rejected input by reason (malformed packets stay in bad_packets).
         self._rejected: collections.Counter[str] = collections.Counter()
         self._reported: dict[str, int] = {}
+        self._reported_total = 0
         self._report_at = -math.inf
         # C7: arrival times (monotonic s) of the vehicle's messages by id, for stream rates.
         self._arrivals: dict[int, collections.deque[float]] = {}
@@ -607,11 +623,18 @@ class MavLink:
 
     def _report_rejections(self, now: float) -> None:
         """One warning line with what was rejected since the last one (at most every REJECT_REPORT_S)."""
+        # Called on every pump: the counts only grow, so an unchanged total means nothing new to
+        # report, without building the per-reason dictionaries (once per lockstep tick otherwise).
+        c = self.signing_counters
+        total = self.bad_packets + sum(self._rejected.values()) + (c.rejected if c is not None else 0)
+        if total == self._reported_total:
+            return
         counts = self.rejected_counts()
         new = {k: v - self._reported.get(k, 0) for k, v in counts.items() if v > self._reported.get(k, 0)}
         if not new:
             return
         self._reported = counts
+        self._reported_total = total
         self._report_at = now
         what = ", ".join(f"{n} {k}" for k, n in sorted(new.items()))
         console.warn(f"rejected input from {self.url}: {sum(new.values())} since the last report ({what}); "
@@ -636,8 +659,21 @@ class MavLink:
                 conn.post_message(msg)
                 return msg
             self._drop_partial_frame(mav)
-        msg = conn.recv_msg()
-        if msg is None and mav.buf_len() > 0:
+        # pymavlink mavudp.recv_msg (mavutil.py), with mavwire's decode first for the hot types.
+        # A fast-decoded message skips mavfile.post_message (pymavlink's per-connection message
+        # table and loss count, which nothing here reads).
+        data = conn.recv()
+        if not data:
+            return None
+        if conn.first_byte:
+            conn.auto_mavlink_version(data)
+        msg = decode_frame(data, _FAST_RX)
+        if msg is not None:
+            return msg
+        msg = mav.parse_char(data)
+        if msg is not None:
+            conn.post_message(msg)
+        elif mav.buf_len() > 0:
             self._drop_partial_frame(mav)
         return msg
 

@@ -261,7 +261,9 @@ def send_setpoint(link: MavLink, sp: Setpoint, state: StateEstimate | None, lock
     """Put one set-point on the wire, stamped for lockstep with the state it answers."""
     t_usec = state.t_usec if state is not None else 0
     if isinstance(sp, MotorSetpoint):
-        link.send_actuator_controls(sp.commands, t_usec)
+        c = sp.commands
+        # The same floats as iterating the array, without a numpy scalar per element.
+        link.send_actuator_controls(c.tolist() if isinstance(c, np.ndarray) else c, t_usec)
     elif isinstance(sp, AttitudeSetpoint):
         stamp_ms = int(round(t_usec / 1000.0)) if lockstep else link.time_boot_ms()
         link.send_attitude_target(stamp_ms, sp.q, sp.body_rates, sp.thrust, sp.type_mask)
@@ -362,6 +364,10 @@ def run_lockstep(link: MavLink, flight: Flight, dt: float, interrupt: Interrupt 
     last_setpoint: Setpoint | None = None
     dt_usec = int(round(dt * 1e6))
     started = mono()
+    # vehicle_view is a pure function of the link's VehicleStatus (a new frozen object per HEARTBEAT,
+    # 1 Hz of wall time) and landed state: rebuild it only when one of them changed.
+    view_of: tuple[object, int] | None = None
+    view = vehicle_view(None, 0)
     while not flight.finished:
         states = link.pump(timeout=0.02)
         if last_usec < 0 and not states and mono() - started > NO_ODOMETRY_S:
@@ -387,7 +393,10 @@ def run_lockstep(link: MavLink, flight: Flight, dt: float, interrupt: Interrupt 
             timer.missed += (state.t_usec - last_usec) // dt_usec - 1
         t0 = perf()
         flight.check_safety(0.0, link.heartbeat_age(now_w))
-        out = flight.tick(state.t, state, vehicle_view(link.vehicle, link.landed_state))
+        v, landed = link.vehicle, link.landed_state
+        if view_of is None or view_of[0] is not v or view_of[1] != landed:
+            view, view_of = vehicle_view(v, landed), (v, landed)
+        out = flight.tick(state.t, state, view)
         _execute(link, out, state, lockstep=True)
         last_setpoint = out.setpoint
         if on_tick is not None:

@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import shlex
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -184,6 +184,8 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
                 f"{'' if lockstep else ' and does not stream it'}{link.signing_hint()}", EXIT_LINK_LOST)
         if result != 0 and name == "ODOMETRY" and lockstep:
             raise SessionError("the vehicle refused the ODOMETRY interval needed for lockstep", EXIT_FLIGHT_FAILED)
+    if lockstep:
+        streams_off(link, LOCKSTEP_UNUSED_STREAMS, events)
     # The state stream: ODOMETRY, else ATTITUDE_QUATERNION + LOCAL_POSITION_NED (real PX4 without ODOMETRY).
     # (In lockstep the vehicle re-publishes the waiting tick's ODOMETRY while it waits.)
     deadline = time.monotonic() + 1.0
@@ -198,6 +200,42 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
         link.request_message_interval(MSG_ID["LOCAL_POSITION_NED"], 1e6 / rate_hz)
     events.extend(link.drain_events())
     return events
+
+
+# PX4's default onboard streams (src/modules/mavlink/mavlink_main.cpp, MAVLINK_MODE_ONBOARD; and
+# sim_bridge.telemetry.ONBOARD_RATES) that the flight does not read. In lockstep they run on simulated
+# time, i.e. several times their rate per wall second, and each costs a pack and a send on the vehicle
+# and a receive and a decode here: switched off (interval -1, as PX4 clients such as MAVROS/MAVSDK do)
+# once the state streams are set up, before the first stamped set-point (sim time still 0).
+LOCKSTEP_UNUSED_STREAMS = (
+    ("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32), ("GLOBAL_POSITION_INT", 33),
+    ("GPS_RAW_INT", 24), ("HIGHRES_IMU", 105), ("HOME_POSITION", 242), ("BATTERY_STATUS", 147),
+    ("ACTUATOR_OUTPUT_STATUS", 375),
+)
+STREAMS_OFF_BUDGET_S = 1.0  # wall s to wait for their ACKs (best effort: a vehicle may refuse or drop some)
+
+
+def streams_off(link: MavLink, streams: Sequence[tuple[str, int]], events: list[Any],
+                budget_s: float = STREAMS_OFF_BUDGET_S) -> int:
+    """``SET_MESSAGE_INTERVAL`` -1 for each ``(name, msg_id)``; returns how many were ACKed ACCEPTED.
+
+    Sent together, then their ACKs awaited for at most ``budget_s`` (s, wall); other
+    events seen meanwhile go to ``events``. Nothing here fails the flight: a stream
+    that stays on only costs time.
+    """
+    for _name, msg_id in streams:
+        link.request_message_interval(msg_id, -1.0)
+    acked = accepted = 0
+    deadline = time.monotonic() + budget_s
+    while acked < len(streams) and time.monotonic() < deadline:
+        link.pump(timeout=0.02)
+        for ev in link.drain_events():
+            if ev.kind == "ack" and ev.command == 511:
+                acked += 1
+                accepted += ev.result == 0
+            else:
+                events.append(ev)
+    return accepted
 
 
 STREAM_ARRIVING = 0  # _request_stream's answer when the stream arrives without an ACK: as good as ACCEPTED

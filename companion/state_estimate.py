@@ -63,8 +63,13 @@ class StateEstimate:
     def is_finite(self) -> bool:
         """True when every component is finite."""
         isf = math.isfinite
-        try:  # per element on plain floats: the hot path (once per control tick)
-            return all(isf(x) for a in (self.position, self.velocity, self.q, self.omega) for x in a.tolist())
+        try:  # on plain floats: the hot path (once per control tick)
+            xs = self.position.tolist() + self.velocity.tolist() + self.q.tolist() + self.omega.tolist()
+            # A sum of finite floats is finite unless it overflows; NaN or inf anywhere makes it
+            # NaN or inf. So a finite sum settles it, and only a non-finite one needs the per-element look.
+            if isf(sum(xs)):
+                return True
+            return all(isf(x) for x in xs)
         except TypeError:  # not a flat float array
             return bool(
                 np.all(np.isfinite(self.position)) and np.all(np.isfinite(self.velocity))

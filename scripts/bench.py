@@ -4,7 +4,7 @@
 Usage::
 
     .venv/bin/python scripts/bench.py [--json OUT] [--quick] [--only SECTIONS] [--markdown OUT.md]
-        [--vehicle-baseline DIR]
+        [--vehicle-baseline DIR] [--companion-baseline DIR]
 
 Figures (one or more rows each; section numbers as in docs/benchmarks.md):
 
@@ -139,7 +139,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicle-baseline", type=Path, default=None, metavar="DIR",
                     help="a directory holding another sim_bridge package (e.g. a copy from before a change): "
                          "figure 4 also flies it and this vehicle in turn and reports the ratio")
+    ap.add_argument("--companion-baseline", type=Path, default=None, metavar="DIR",
+                    help="a directory holding another companion package (e.g. a copy of the tree from before a "
+                         "change): figure 4 also flies it and this companion in turn and reports the ratio")
     ns = ap.parse_args(argv)
+    if ns.companion_baseline is not None:
+        if not (ns.companion_baseline / "companion" / "__init__.py").is_file():
+            ap.error(f"--companion-baseline {ns.companion_baseline}: no companion package there")
+        from bench_lib import sitl
+
+        sitl.COMPANION_BASELINE = ns.companion_baseline.resolve()
     if ns.vehicle_baseline is not None:
         if not (ns.vehicle_baseline / "sim_bridge" / "__init__.py").is_file():
             ap.error(f"--vehicle-baseline {ns.vehicle_baseline}: no sim_bridge package there")

@@ -22,8 +22,9 @@ decoded with one precompiled ``struct`` each instead of pymavlink's generic
 parser, when the datagram holds exactly one well-formed MAVLink 2 frame of such
 a type; the CRC (with the message's CRC_EXTRA) is checked all the same, the
 signature check is the same (:meth:`Link._verify` reads the raw frame), and the
-message object is the one pymavlink would build (``tests/test_vehicle_reliability.py``
-compares them). Anything else goes through pymavlink.
+message object is the one pymavlink would build (:mod:`mavwire.fast_decode`;
+``tests/test_mavwire.py`` and ``tests/test_vehicle_reliability.py`` compare them).
+Anything else goes through pymavlink.
 """
 
 from __future__ import annotations
@@ -31,12 +32,12 @@ from __future__ import annotations
 import errno
 import logging
 import socket
-import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavsign import FrameInfo, SigningKey, Verdict, Verifier, configure_sender, refresh_timestamp
+from mavwire import decode_frame, decoders_for
 from sim_bridge.udp import Address, receive_datagrams, send_datagram
 
 log = logging.getLogger(__name__)
@@ -44,51 +45,12 @@ log = logging.getLogger(__name__)
 # Datagrams read per poll of one socket (keeps one busy peer from starving the loop).
 _MAX_BATCH = 256
 
-_MAGIC_V2 = 0xFD
-_HEADER_V2 = 10  # bytes before the payload
-_SIGNATURE = 13  # bytes after the CRC of a signed frame
-_CRC = struct.Struct("<H")
-_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)  # pymavlink's C CRC (fastcrc), if installed
-
-
-class _FastDecoder:
-    """Decodes one message type from a raw MAVLink 2 frame as ``MAVLink.decode`` does (pymavlink
-    ``dialects/v20/common.py``), with the field order and array slices worked out once."""
-
-    def __init__(self, cls: type) -> None:
-        self.cls = cls
-        self.crc_extra = bytes((cls.crc_extra,))
-        self.unpack = cls.unpacker.unpack
-        self.size = cls.unpacker.size
-        lengths = cls.lengths
-        self.fields = [(sum(lengths[:order]), lengths[order]) for order in cls.orders]
-        if any(isinstance(t, str) and t == "char" for t in getattr(cls, "fieldtypes", ())):
-            raise ValueError(f"{cls.msgname}: char fields are left to pymavlink")
-
-    def decode(self, frame: bytes, plen: int) -> mavlink2.MAVLink_message | None:
-        """The message, or None when the CRC is wrong (the caller then lets pymavlink count it)."""
-        end = _HEADER_V2 + plen
-        if _MCRF4XX(frame[1:end] + self.crc_extra, 0xFFFF) != frame[end] | (frame[end + 1] << 8):
-            return None
-        payload = frame[_HEADER_V2:end]
-        if plen < self.size:
-            payload += bytes(self.size - plen)  # MAVLink 2 truncates trailing zeros
-        t = self.unpack(payload[: self.size])
-        m = self.cls(*[t[i] if n == 1 else list(t[i : i + n]) for i, n in self.fields])
-        m._signed = False  # as pymavlink without a key: the Verifier judges the signature
-        m._msgbuf = bytearray(frame)
-        m._payload = bytearray(frame[6 : end])  # sic: pymavlink's slice for MAVLink 2
-        m._crc = _CRC.unpack_from(frame, end)[0]
-        m._header = mavlink2.MAVLink_header(frame[7] | (frame[8] << 8) | (frame[9] << 16), frame[2], frame[3], plen,
-                                            frame[4], frame[5], frame[6])  # fmt: skip
-        return m
-
-
-# The set-points of a lockstep companion (one per tick) and heartbeats.
-_FAST = {cls.id: _FastDecoder(cls) for cls in (
+# The set-points of a lockstep companion (one per tick) and heartbeats, decoded by mavwire
+# (one struct each, CRC checked, the message pymavlink would build); the rest by pymavlink.
+_FAST = decoders_for((
     mavlink2.MAVLink_set_actuator_control_target_message, mavlink2.MAVLink_set_attitude_target_message,
     mavlink2.MAVLink_hil_actuator_controls_message, mavlink2.MAVLink_heartbeat_message,
-    mavlink2.MAVLink_set_position_target_local_ned_message)} if _MCRF4XX is not None else {}  # fmt: skip
+    mavlink2.MAVLink_set_position_target_local_ned_message))  # fmt: skip
 
 
 @dataclass
@@ -239,16 +201,10 @@ class Link:
         return good, signed
 
     def _parse_datagram(self, data: bytes) -> list[mavlink2.MAVLink_message]:
-        n = len(data)
-        if n >= _HEADER_V2 + 2 and data[0] == _MAGIC_V2 and not data[2] & ~mavlink2.MAVLINK_IFLAG_SIGNED:
-            dec = _FAST.get(data[7] | (data[8] << 8) | (data[9] << 16))
-            signed = bool(data[2] & mavlink2.MAVLINK_IFLAG_SIGNED)
-            plen = data[1]
-            if dec is not None and n == _HEADER_V2 + plen + 2 + (_SIGNATURE if signed else 0):
-                m = dec.decode(data, plen)
-                if m is not None:
-                    self.counters.rx_messages += 1
-                    return [m]
+        m = decode_frame(data, _FAST)
+        if m is not None:
+            self.counters.rx_messages += 1
+            return [m]
         return self._parse_generic(data)
 
     def _parse_generic(self, data: bytes) -> list[mavlink2.MAVLink_message]:

@@ -20,7 +20,7 @@ _EXPECTED: dict[int, list[tuple[str, str]]] = {
     4: [("sitl.lockstep.rtf", "x real time"), ("sitl.lockstep.wall_30s", "s"), ("sitl.lockstep.command_wall", "s"),
         ("sitl.lockstep.ticks_per_s", "ticks/s"), ("sitl.lockstep.cpu_per_tick_companion", "ms"),
         ("sitl.lockstep.cpu_per_tick_vehicle", "ms"), ("sitl.udp_pingpong", "round trips/s"),
-        ("sitl.lockstep.rtf_vs_baseline", "ratio")],
+        ("sitl.lockstep.rtf_vs_baseline", "ratio"), ("sitl.lockstep.rtf_vs_companion_baseline", "ratio")],
     5: [(f"rt.{mode}.{k}", unit) for mode in ("off", "on") for k, unit in (
         ("jitter_p50", "ms"), ("jitter_p99", "ms"), ("jitter_max", "ms"), ("missed", "ticks"),
         ("missed_frac", "%"), ("loop_hz", "Hz"), ("step_p50", "ms"), ("cpu_companion", "%"), ("cpu_vehicle", "%"))]

@@ -44,6 +44,9 @@ VEHICLE_ARGS = ("--scenario", "paper-helix", "--physics-rate", "250")
 # ``scripts/bench.py --vehicle-baseline DIR``: a directory holding another ``sim_bridge`` package
 # (a copy from before a change). Figure 4 then flies it and this checkout's vehicle in turn.
 VEHICLE_BASELINE: Path | None = None
+# ``scripts/bench.py --companion-baseline DIR``: the same for another ``companion`` package (a copy of
+# the tree from before a change); figure 4 then flies it and this checkout's companion in turn.
+COMPANION_BASELINE: Path | None = None
 BASELINE_PAIRS_QUICK = 2
 BASELINE_PAIRS_FULL = 3
 
@@ -178,9 +181,11 @@ class Pair:
 
     def __init__(self, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
                  companion_set: tuple[str, ...] = (), timeout: float = 600.0,
-                 companion_args: tuple[str, ...] = (), vehicle_env: dict[str, str] | None = None) -> None:
+                 companion_args: tuple[str, ...] = (), vehicle_env: dict[str, str] | None = None,
+                 companion_env: dict[str, str] | None = None) -> None:
         self.workdir = workdir
         self.vehicle_env = vehicle_env
+        self.companion_env = companion_env
         self.companion_args = companion_args
         self.lockstep = lockstep
         self.duration = duration
@@ -215,7 +220,9 @@ class Pair:
         cmd += ["--rerun", "save", str(self.workdir / f"companion-{tag}.rrd")] if self.rerun else ["--rerun", "off"]
         self._log = open(self.workdir / f"companion-{tag}.log", "wb")
         self._t0 = time.monotonic()
-        self.companion = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
+        env = None if self.companion_env is None else {**os.environ, **self.companion_env}
+        self.companion = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                                          env=env)
         self.sampler = Sampler({"companion": self.companion.pid, "vehicle": self.vehicle.proc.pid}).start()
         return self
 
@@ -260,7 +267,8 @@ PORT_RETRIES = 3
 def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
               companion_set: tuple[str, ...] = (), timeout: float = 600.0,
               companion_args: tuple[str, ...] = (),
-              vehicle_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
+              vehicle_env: dict[str, str] | None = None,
+              companion_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
     """``n`` pairs at once; results and the wall time from the first start to the last exit.
 
     PX4's port plan overlaps for instances 40 apart (``14540+i == 14580+(i-40)``),
@@ -270,7 +278,7 @@ def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rer
     """
     for attempt in range(PORT_RETRIES + 1):
         results, wall = _fly_pairs_once(n, workdir, lockstep, duration, rerun, companion_set, timeout, companion_args,
-                                        vehicle_env)
+                                        vehicle_env, companion_env)
         if attempt == PORT_RETRIES or not any(PORT_CLASH in r.error for r in results):
             return results, wall
         log(f"    port clash with another process ({[r.error for r in results if PORT_CLASH in r.error][0][-90:]}); "
@@ -280,12 +288,14 @@ def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rer
 
 def _fly_pairs_once(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool,
                     companion_set: tuple[str, ...], timeout: float, companion_args: tuple[str, ...],
-                    vehicle_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
+                    vehicle_env: dict[str, str] | None = None,
+                    companion_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
     pairs: list[Pair] = []
     t0 = time.monotonic()
     try:
         for _ in range(n):
-            pair = Pair(workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env)
+            pair = Pair(workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env,
+                        companion_env)
             pairs.append(pair)
             pair.start()
         results = [p.finish() for p in pairs]
@@ -390,6 +400,7 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
     if not res.ok:
         return [pp_row] + [r for r in _skipped(4, f"lockstep flight failed: {res.error}") if r.name != pp_row.name]
     vs_row = _vs_baseline_row(quick, workdir, mission, res)
+    vs_companion_row = _vs_baseline_row(quick, workdir, mission, res, side="companion")
     t = res.timing
     rtf = res.rtf
     ticks = float(t.get("ticks") or 0)
@@ -419,6 +430,7 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
             note="vehicle CPU time (psutil, from the companion's start) per control tick"),
         pp_row,
         vs_row,
+        vs_companion_row,
     ]
 
 
@@ -428,39 +440,53 @@ def _cpu_per_tick_ms(res: PairResult, who: str) -> float:
     return 1e3 * (s.cpu[-1] - s.cpu[0]) / ticks if ticks and len(s.t) > 1 else math.nan
 
 
-def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResult) -> Row:
-    """``sitl.lockstep.rtf_vs_baseline``: this checkout's vehicle against ``VEHICLE_BASELINE``, flown in
-    turn (order alternated), same companion; the ratio is the median of the per-pair ratios."""
+def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResult, side: str = "vehicle") -> Row:
+    """``sitl.lockstep.rtf_vs_baseline`` (``side="vehicle"``: this checkout's vehicle against
+    ``VEHICLE_BASELINE``, same companion) or ``sitl.lockstep.rtf_vs_companion_baseline``
+    (``side="companion"``: this companion against ``COMPANION_BASELINE``, same vehicle), flown in
+    turn (order alternated); the ratio is the median of the per-pair ratios."""
     from bench_lib.core import median, spread
 
-    name, unit = "sitl.lockstep.rtf_vs_baseline", "ratio"
-    if VEHICLE_BASELINE is None:
-        return skipped_row(name, unit, "no --vehicle-baseline DIR given", 4)
-    if not (VEHICLE_BASELINE / "sim_bridge" / "__init__.py").is_file():
-        return skipped_row(name, unit, f"{VEHICLE_BASELINE} holds no sim_bridge package", 4)
-    env = {"PYTHONPATH": str(VEHICLE_BASELINE) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    if side == "vehicle":
+        name, baseline, package, option = "sitl.lockstep.rtf_vs_baseline", VEHICLE_BASELINE, "sim_bridge", "--vehicle-baseline"
+    else:
+        name, baseline, package, option = ("sitl.lockstep.rtf_vs_companion_baseline", COMPANION_BASELINE, "companion",
+                                           "--companion-baseline")  # fmt: skip
+    unit = "ratio"
+    if baseline is None:
+        return skipped_row(name, unit, f"no {option} DIR given", 4)
+    if not (baseline / package / "__init__.py").is_file():
+        return skipped_row(name, unit, f"{baseline} holds no {package} package", 4)
+    env = {"PYTHONPATH": str(baseline) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     ours: list[PairResult] = [first]
     base: list[PairResult] = []
     for k in range(BASELINE_PAIRS_QUICK if quick else BASELINE_PAIRS_FULL):
         for which in (("ours", "base") if k % 2 == 0 else ("base", "ours")):  # ours[0] is `first`
             if which == "ours" and len(ours) > k:
                 continue
+            b_env = env if which == "base" else None
             (r,), _w = fly_pairs(1, workdir, lockstep=True, duration=mission,
-                                 vehicle_env=env if which == "base" else None)  # fmt: skip
+                                 vehicle_env=b_env if side == "vehicle" else None,
+                                 companion_env=b_env if side == "companion" else None)  # fmt: skip
             if not r.ok:
                 return skipped_row(name, unit, f"{which} lockstep flight failed: {r.error}", 4)
             (base if which == "base" else ours).append(r)
     ratios = [o.rtf / b.rtf for o, b in zip(ours, base)]
-    cpu_o = [_cpu_per_tick_ms(r, "vehicle") for r in ours]
-    cpu_b = [_cpu_per_tick_ms(r, "vehicle") for r in base]
-    return Row(name, median(ratios), unit, baseline=f"vehicle from {VEHICLE_BASELINE}",
+    cpu = {who: ([_cpu_per_tick_ms(r, who) for r in ours], [_cpu_per_tick_ms(r, who) for r in base])
+           for who in ("companion", "vehicle")}
+    c_o, c_b = cpu[side]
+    o_o, o_b = cpu["vehicle" if side == "companion" else "companion"]
+    other = "vehicle" if side == "companion" else "companion"
+    return Row(name, median(ratios), unit, baseline=f"{side} from {baseline}",
                baseline_value=median([b.rtf for b in base]), ratio=median(ratios), section=4, spread=spread(ratios),
                repeats=len(ratios),
-               note=(f"real-time factor of this vehicle / the baseline's, {len(ratios)} pairs flown in turn: ours "
+               note=(f"real-time factor of this {side} / the baseline's, {len(ratios)} pairs flown in turn: ours "
                      f"{', '.join(f'{r.rtf:.2f}' for r in ours)} x, baseline {', '.join(f'{r.rtf:.2f}' for r in base)} x; "
-                     f"vehicle CPU per tick ours {median(cpu_o):.3f} ms, baseline {median(cpu_b):.3f} ms"),
+                     f"{side} CPU per tick ours {median(c_o):.3f} ms, baseline {median(c_b):.3f} ms; "
+                     f"{other} CPU per tick with ours {median(o_o):.3f} ms, with the baseline {median(o_b):.3f} ms"),
                extra={"rtf_ours": [r.rtf for r in ours], "rtf_baseline": [r.rtf for r in base],
-                      "vehicle_cpu_ms_per_tick_ours": cpu_o, "vehicle_cpu_ms_per_tick_baseline": cpu_b})
+                      f"{side}_cpu_ms_per_tick_ours": c_o, f"{side}_cpu_ms_per_tick_baseline": c_b,
+                      f"{other}_cpu_ms_per_tick_ours": o_o, f"{other}_cpu_ms_per_tick_baseline": o_b})
 
 
 _BARE_LOOP = r"""
