@@ -48,6 +48,7 @@ from companion.outputs import OutputMode  # noqa: E402
 from companion.safety import SafetyConfig, SafetyMonitor, Verdict  # noqa: E402
 from companion.sequencer import SequencerConfig  # noqa: E402
 from companion.session import SessionError, setup_streams  # noqa: E402
+from link_fault_study import wait_until  # noqa: E402
 
 NAN21 = [math.nan] * 21
 
@@ -69,12 +70,7 @@ def _parse(data: bytes) -> list[Any]:
 
 
 def _wait(pred: Callable[[], bool], timeout: float, step: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
+    return wait_until(pred, timeout, step)
 
 
 class Double:

@@ -205,7 +205,7 @@ def test_a_failed_demo_flight_exits_non_zero_and_says_why(demo, sitl_instance, t
     assert run.wait() == 3, run.stderr[-3000:]
     assert "Traceback" not in run.stderr
     rep = json.loads((tmp_path / "report.json").read_text())
-    assert not rep["ok"] and rep["error"].startswith("no vehicle state for 1 s")
+    assert not rep["ok"] and "no vehicle state for 1 s" in rep["error"]  # "stale state: ..." (C13)
     assert re.search(rf"^  result +FAILED: {re.escape(rep['error'])}$", run.stdout, re.M)
     assert f"error: the demo flight failed: {rep['error']}" in run.stderr
     assert "the bundled vehicle exited with code -9" in run.stderr

@@ -10,8 +10,9 @@ attitude mode, loss 0/5/10/20 %, latency 0/10/20/50 ms, real time) and
   of a clean flight, and never falls back to the wall clock (the vehicle
   re-publishes the tick it waits on, the companion answers it again);
 * inside the envelope, in real time, the flight completes within the stated error
-  bounds: attitude mode at 5 % loss and 20 ms one-way latency, motors mode at 5 %
-  loss and 10 ms, and attitude mode with jitter, duplication and reordering.
+  bounds: attitude mode at 5 % loss and 20 ms one-way latency and at 20 % and
+  50 ms, motors mode at 5 % loss and no added latency, and attitude mode with
+  jitter, duplication and reordering.
 
 Real-time flights here are 12 s missions with the metrics over the last 5 s (the
 study: 20 s missions, last 10 s), so that the initial-offset transient is over.
@@ -30,11 +31,14 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
 
 # The envelope (docs/reliability.md): completes, with these steady-state bounds.
 ENVELOPE = {
-    # mode: (loss, one-way latency ms, att RMS deg, pos RMS m)
-    "attitude": (0.05, 20.0, 5.0, 0.05),
-    # motors at 10 ms one way completed in the study (1.45 deg) but lost attitude once in
-    # a loaded CI run (the PID's loop closes across the link): the tested envelope is 0 ms.
-    "motors": (0.05, 0.0, 3.0, 0.02),
+    # case: (mode, loss, one-way latency ms, att RMS deg, pos RMS m)
+    "attitude": ("attitude", 0.05, 20.0, 5.0, 0.05),
+    # the envelope's far corner since C6/C7 (the study: 4.2 deg, 0.037 m; bounds about 1.5x the
+    # worst cell of the grid, 5.1 deg / 0.06 m at 50 ms)
+    "attitude-20pct-50ms": ("attitude", 0.20, 50.0, 8.0, 0.1),
+    # motors at 10 ms one way completed in the study (<= 2.6 deg RMS) but lost attitude once
+    # in a loaded CI run (the PID's loop closes across the link): the tested envelope is 0 ms.
+    "motors": ("motors", 0.05, 0.0, 3.0, 0.02),
 }
 # --stale-timeout 1.0 as in the study: a busy CI machine must not end a flight on a scheduling stall.
 CI_ARGS = ("--set", "metrics_window=5", "--stale-timeout", "1.0")
@@ -77,9 +81,9 @@ def test_lockstep_completes_with_loss_both_ways(sitl_instance, tmp_path: Path, r
           f"{rec['proxy']['down']['dropped']} telemetry datagrams lost; wall {rec['wall_s']} s vs {clean['wall_s']} s clean")
 
 
-@pytest.mark.parametrize("mode", sorted(ENVELOPE))
-def test_realtime_flight_inside_the_envelope(mode: str, sitl_instance, tmp_path: Path, record_property) -> None:
-    loss, latency, att_bound, pos_bound = ENVELOPE[mode]
+@pytest.mark.parametrize("case", sorted(ENVELOPE))
+def test_realtime_flight_inside_the_envelope(case: str, sitl_instance, tmp_path: Path, record_property) -> None:
+    mode, loss, latency, att_bound, pos_bound = ENVELOPE[case]
     spec = FlightSpec(mode=mode, loss=loss, latency_ms=latency, duration=12.0, seed=7, companion_args=CI_ARGS)
     rec = fly_through_proxy(spec, tmp_path, instance=sitl_instance)
     assert rec["ok"], json.dumps({k: rec.get(k) for k in ("error", "exit_code", "proxy")})
@@ -97,7 +101,7 @@ def test_realtime_jitter_duplication_reordering(sitl_instance, tmp_path: Path) -
                       seed=9, companion_args=CI_ARGS)  # fmt: skip
     rec = fly_through_proxy(spec, tmp_path, instance=sitl_instance)
     assert rec["ok"], rec
-    att_bound, pos_bound = ENVELOPE["attitude"][2:]
+    att_bound, pos_bound = ENVELOPE["attitude"][3:]
     assert rec["att_rms_deg"] <= att_bound and rec["pos_rms_m"] <= pos_bound, rec
     print(f"\njitter/dup/reorder: att RMS {rec['att_rms_deg']:.2f} deg, pos RMS {rec['pos_rms_m']:.4f} m")
     p = rec["proxy"]

@@ -37,7 +37,7 @@ import pytest
 
 from companion.daemon import ctl
 from companion.session import SessionError
-from link_fault_study import MavWatch, read_state_log
+from link_fault_study import MavWatch, read_state_log, wait_until
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
 
@@ -47,13 +47,7 @@ COM_FAIL_ACT_T = 5.0
 COM_DISARM_LAND = 2.0
 
 
-def _wait(pred, timeout: float, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step)
-    return bool(pred())
+_wait = wait_until
 
 
 def _ctl(path: Path, *words: str, timeout: float = 10.0) -> dict:

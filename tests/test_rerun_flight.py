@@ -295,6 +295,6 @@ def test_a_vehicle_lost_mid_flight_is_an_error_event(sitl_vehicle, sitl_companio
     assert "Traceback" not in run.stderr()
     ev = events(read_rrd(rrd), "companion")
     t_fail, level, text = ev[-1]
-    assert level == "ERROR" and text.startswith("flight failed: no vehicle state"), ev[-3:]
+    assert level == "ERROR" and text.startswith("flight failed: stale state: no vehicle state"), ev[-3:]
     assert rrd_verify(rrd).returncode == 0
     assert math.isfinite(t_fail)
