@@ -32,6 +32,12 @@ reception) and are reported by a STATUSTEXT (and on stderr) at most once per
 ``SIGNING_NOTICE_PERIOD`` of wall time, naming the counts by kind and the last
 refused message.
 
+Rejected input of any kind (the five SYS_STATUS error counters,
+:meth:`SimServer.error_counts`) also goes to stderr: one line at most per
+``REJECTED_LOG_PERIOD`` of wall time while the counts grow, with what was added
+since the last line, and a summary line of the totals when the server closes
+(issue 9: rejected input counted and visible).
+
 Ports of instance ``i`` (PX4 SITL): offboard-API link local ``14580+i`` ->
 remote ``14540+i``; GCS link local ``18570+i`` -> remote ``14550``;
 ``sysid = i + 1``, autopilot component 1.
@@ -74,6 +80,10 @@ MAX_WAIT = 0.02  # s, longest select() wait
 MAX_STEPS_PER_LOOP = 100
 RERUN_RATE_HZ = 50.0
 SIGNING_NOTICE_PERIOD = 1.0  # s, wall clock: at most one signing STATUSTEXT per period
+REJECTED_LOG_PERIOD = 1.0  # s, wall clock: at most one "rejected input" stderr line per period
+# The five counters of error_counts(), as the log lines name them.
+REJECTED_KINDS = ("dropped frames (malformed or unsigned)", "set-points rejected", "commands unsupported",
+                  "for another system", "commands and parameters refused")
 STREAM_ERROR_LOG_PERIOD = 10.0  # s, wall clock: at most one stderr line per period about failing streams
 # STATUSTEXT severity -> flightview event level.
 _RERUN_LEVELS = {
@@ -192,6 +202,8 @@ class SimServer:
         self.stream_errors_by_id: dict[int, int] = {}
         self._stream_error_log = NoticeLimiter(STREAM_ERROR_LOG_PERIOD)
         self._signing_notice = RateLimit(SIGNING_NOTICE_PERIOD)
+        self._rejected_notice = RateLimit(REJECTED_LOG_PERIOD)
+        self._rejected_logged = (0, 0, 0, 0, 0)
         self._signing_reported = 0
         self._signing_seen: dict[str, int] = {}
 
@@ -227,7 +239,18 @@ class SimServer:
             f"{timing}, physics {rate:g} Hz, {signing}"
         )
 
+    def rejected_summary(self) -> str | None:
+        """One line with the totals of rejected input over the run, or None if there was none."""
+        counts = self.error_counts()
+        if not any(counts):
+            return None
+        return "rejected input over the run: " + ", ".join(
+            f"{n} {kind}" for n, kind in zip(counts, REJECTED_KINDS) if n)
+
     def close(self) -> None:
+        summary = self.rejected_summary()
+        if summary is not None:
+            log.warning("%s", summary)
         for lk in self.links:
             lk.close()
         if self.state_log is not None:
@@ -258,6 +281,7 @@ class SimServer:
                         break
             if self.cfg.signing is not None:
                 self._report_signing(self.wall())
+            self._report_rejected(now)
             self._check_mode_change()
             now = self.wall()
             if self.lockstep is None:
@@ -374,6 +398,18 @@ class SimServer:
             log.error("telemetry: %d messages not sent so far (%s)", self.stream_errors,
                       ", ".join(f"{mavlink2.mavlink_map[k].msgname if k in mavlink2.mavlink_map else k} {v}"
                                 for k, v in sorted(self.stream_errors_by_id.items())))  # fmt: skip
+
+    def _report_rejected(self, now: float) -> None:
+        """stderr: what was rejected since the last line, at most once per REJECTED_LOG_PERIOD (wall)."""
+        if not self._rejected_notice.ready(now):
+            return
+        counts = self.error_counts()
+        if counts == self._rejected_logged:
+            return
+        added = [c - p for c, p in zip(counts, self._rejected_logged)]
+        self._rejected_logged = counts
+        log.warning("rejected input in the last %g s: %s (SYS_STATUS errors_comm/errors_count1..4 hold the totals)",
+                    REJECTED_LOG_PERIOD, ", ".join(f"+{n} {kind}" for n, kind in zip(added, REJECTED_KINDS) if n))
 
     def _report_signing(self, now: float) -> None:
         """STATUSTEXT + stderr about refused frames, at most once per SIGNING_NOTICE_PERIOD (wall)."""

@@ -425,3 +425,42 @@ def test_lockstep_setpoints_take_effect_sim_ls_delay_ticks_late() -> None:
             assert sim.vehicle.counters.setpoints_accepted == len(sent)
         finally:
             server.close()
+
+
+def test_rejected_input_is_logged_at_a_bounded_rate_and_summed_up_at_exit() -> None:
+    """Garbage and set-points for another system, sent for about 3 s: the vehicle's stderr
+    says what it rejected at most once a second (with what was added), and its totals when
+    it stops; nothing is printed for a clean run."""
+    with reserve_instance() as i:
+        with SimBridge("--instance", str(i)) as clean:
+            time.sleep(1.5)
+        assert clean.returncode == 0
+        assert "rejected input" not in clean.stderr
+
+        with SimBridge("--instance", str(i)) as v:
+            tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
+            rng = random.Random(3)
+            t0 = time.monotonic()
+            sent = 0
+            while time.monotonic() - t0 < 3.0:
+                tx.sendto(bytes(rng.randrange(256) for _ in range(40)), ("127.0.0.1", 14580 + i))
+                foreign = M.MAVLink_set_attitude_target_message(0, 1 if i != 0 else 2, 1, 0, [1, 0, 0, 0], 0, 0, 0, 0.5)
+                tx.sendto(foreign.pack(mav), ("127.0.0.1", 14580 + i))
+                sent += 1
+                time.sleep(0.005)
+            tx.close()
+            time.sleep(1.2)
+        assert v.returncode == 0
+        err = v.stderr
+    lines = [ln for ln in err.splitlines() if "rejected input in the last" in ln]
+    assert 2 <= len(lines) <= 6, err[-3000:]  # ~4 s of wall time, at most one line a second
+    assert all("for another system" in ln for ln in lines[:2]), lines
+    added = sum(int(ln.split("+")[-1].split()[0]) for ln in lines if "for another system" in ln.split(",")[-1])
+    summary = [ln for ln in err.splitlines() if "rejected input over the run" in ln]
+    assert len(summary) == 1, err[-3000:]
+    total_foreign = int(summary[0].split(" for another system")[0].split()[-1])
+    assert total_foreign == sent  # every foreign set-point counted, none lost
+    assert added <= total_foreign
+    assert "dropped frames (malformed or unsigned)" in summary[0]
+    assert "Traceback" not in err
