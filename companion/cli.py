@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="the daemon's socket (default: that of udpin://...:14540)")
     ctl.add_argument("--timeout", type=positive_float, default=3600.0, metavar="S",
                      help="wait this long for the answer")
-    ctl.add_argument("words", nargs=argparse.REMAINDER, help="status | fly [...] | land | stop | wait [S] | quit")
+    ctl.add_argument("words", nargs=argparse.REMAINDER, help="status | fly [...] | land | stop | wait [S] | stall S | quit")
     return p
 
 
@@ -329,7 +329,7 @@ def _cmd_ctl(ns: argparse.Namespace) -> int:
     from companion.daemon import ctl, default_control_path
 
     if not ns.words:
-        raise SessionError("ctl: give a command: status | fly [...] | land | stop | wait [S] | quit")
+        raise SessionError("ctl: give a command: status | fly [...] | land | stop | wait [S] | stall S | quit")
     path = ns.control or default_control_path(parse_url(DEFAULT_URL).port)
     answer = ctl(path, ns.words, ns.timeout)
     print(json.dumps(answer, indent=2))

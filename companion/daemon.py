@@ -12,6 +12,7 @@ COMMAND`` is the client::
     land                           cut the current flight short: land and disarm
     stop                           stop the offboard stream now (the vehicle's failsafe takes over)
     wait [TIMEOUT_S]               answer when no flight is running, with the last flight's summary
+    stall SECONDS                  fault test: block the control loop for SECONDS (at most 30), heartbeats go on
     quit                           leave (refused while flying: land first)
 
 The scenario, mode, rate and lockstep given on the ``run`` command line are the
@@ -259,11 +260,29 @@ class Daemon:
             self.flight.fail("stop command: stopped the offboard stream, the vehicle's failsafe takes over")
             req.reply.put({"ok": True})
         elif cmd == "wait":
-            timeout = float(args[0]) if args else math.inf
+            try:
+                timeout = _seconds(args[0], "wait", 0.0, math.inf, lo_open=False) if args else math.inf
+            except ValueError as exc:
+                req.reply.put({"ok": False, "error": str(exc)})
+                return
             if not flying and self._pending_fly is None:
                 req.reply.put({"ok": True, "summary": self.last_summary})
             else:
                 self._waiters.append((time.monotonic() + timeout, req))
+        elif cmd == "stall":
+            # Fault injection (issue 9, C11): block the control loop itself -- this call runs
+            # between two ticks -- while the heartbeat and reader threads go on, so the vehicle
+            # sees the set-point stream stop and nothing else.
+            try:
+                if len(args) != 1:
+                    raise ValueError("stall: give the seconds to block the control loop, e.g. 'stall 2'")
+                secs = _seconds(args[0], "stall", 0.0, MAX_STALL_S)
+            except ValueError as exc:
+                req.reply.put({"ok": False, "error": str(exc)})
+                return
+            req.reply.put({"ok": True, "stalled_s": secs, "flying": flying})
+            console.warn(f"stall command: blocking the control loop for {secs:g} s")
+            time.sleep(secs)
         elif cmd == "quit":
             if flying:
                 req.reply.put({"ok": False, "error": "flying: land first"})
@@ -271,7 +290,8 @@ class Daemon:
             self._quit = True
             req.reply.put({"ok": True})
         else:
-            req.reply.put({"ok": False, "error": f"unknown command {cmd!r}; commands: status, fly, land, stop, wait, quit"})
+            req.reply.put({"ok": False, "error": f"unknown command {cmd!r}; commands: status, fly, land, stop, wait, stall, "
+                                                 "quit"})
 
     def _answer_waiters(self, done: bool) -> None:
         now = time.monotonic()
@@ -419,6 +439,21 @@ class Daemon:
         self.last_summary = summary
         self._answer_waiters(done=True)
         return int(summary.get("exit_code", 1))
+
+
+MAX_STALL_S = 30.0  # s, the longest ``stall`` (a test hook, not a way to hang the daemon)
+
+
+def _seconds(text: str, what: str, lo: float, hi: float, lo_open: bool = True) -> float:
+    """``text`` as seconds in ``(lo, hi]`` (``[lo, hi]`` if not ``lo_open``; ``hi`` may be inf),
+    or ValueError naming ``what``."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{what}: {text!r} is not a number of seconds") from None
+    if not ((v > lo if lo_open else v >= lo) and v <= hi):
+        raise ValueError(f"{what}: {text} s is outside {'(' if lo_open else '['}{lo:g}, {hi:g}] s")
+    return v
 
 
 def ctl(path: Path, words: list[str], timeout: float = 3600.0) -> dict[str, Any]:

@@ -207,3 +207,35 @@ def test_stalled_companion_trips_the_same_failsafe(sitl_vehicle, sitl_companion,
     for k, val in timing.items():
         record_property(k, round(val, 3))
     print(f"\ncompanion stalled 2 s: {timing}; companion exit {code}: {run.stderr().strip().splitlines()[-1:]}")
+
+
+def test_stalled_control_loop_alone_trips_the_same_failsafe(sitl_vehicle, sitl_companion, tmp_path: Path,
+                                                            record_property) -> None:
+    """``ctl stall 2`` blocks only the daemon's control loop (its heartbeat and reader threads
+    go on): the set-point stream stops, the vehicle runs its offboard-loss failsafe, and the
+    companion, when its loop resumes, ends the flight without taking control back."""
+    log_path = tmp_path / "vehicle.csv"
+    v = sitl_vehicle(scenario="paper-helix", extra_args=["--log", str(log_path)])
+    sock = tmp_path / "companion.sock"
+    with MavWatch(v.instance) as watch:
+        run = sitl_companion(v, "run", "--control", str(sock), "--mode", "attitude", "--stale-timeout", "1.0")
+        assert _wait(lambda: _status(sock).get("state") == "idle", 30.0), run.stderr()[-2000:]
+        for bad in (["stall"], ["stall", "x"], ["stall", "0"], ["stall", "31"], ["wait", "soon"]):
+            ans = _ctl(sock, *bad)
+            assert ans.get("ok") is False and bad[0] in ans["error"], (bad, ans)  # a clear error, daemon unharmed
+        assert _ctl(sock, "fly", "paper-helix", "--duration", "30").get("ok")
+        assert _wait(lambda: _status(sock).get("phase") == "mission", 60.0), run.stderr()[-2000:]
+        time.sleep(1.0)
+        t_stop = watch.sim_t
+        ans = _ctl(sock, "stall", "2")
+        assert ans == {"ok": True, "stalled_s": 2.0, "flying": True}, ans
+        assert _wait(lambda: watch.armed is False, 40.0), [c.__dict__ for c in watch.changes]
+        done = _ctl(sock, "wait", "60", timeout=90.0)
+        assert done.get("ok") and not done["summary"]["ok"], done  # the flight did not go on
+        assert run.alive and _status(sock).get("state") == "idle"  # the daemon itself carries on
+        assert not watch.nonfinite
+    v.stop()
+    timing = _check_failsafe(read_state_log(log_path), t_stop)
+    for k, val in timing.items():
+        record_property(k, round(val, 3))
+    print(f"\ncontrol loop stalled 2 s: {timing}; flight ended: {done['summary'].get('error')}")
