@@ -36,7 +36,6 @@ from pathlib import Path
 import pytest
 
 from companion.daemon import ctl
-from companion.session import SessionError
 from link_fault_study import MavWatch, read_state_log, wait_until
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
@@ -100,6 +99,14 @@ def _check_failsafe(log: dict[str, list], t_kill: float) -> dict[str, float]:
             "disarmed_after_land": disarm[0] - seg[2][0]}  # fmt: skip
 
 
+def _failsafe_timing(log_path: Path, t_stop: float, record_property) -> dict[str, float]:
+    """:func:`_check_failsafe` on the vehicle's state log, each timing recorded as a test property."""
+    timing = _check_failsafe(read_state_log(log_path), t_stop)
+    for k, val in timing.items():
+        record_property(k, round(val, 3))
+    return timing
+
+
 def _wait_phase(run, phase: str, timeout: float) -> None:
     assert _wait(lambda: f"phase {phase}" in run.stderr() or not run.alive, timeout), run.stderr()[-2000:]
     assert run.alive, run.stderr()[-2000:]
@@ -132,15 +139,10 @@ def test_companion_killed_mid_flight_failsafe_then_control_only_when_told(sitl_v
         assert done.get("ok") and done["summary"]["ok"], done
         assert any(c.mode == "OFFBOARD" and c.armed for c in watch.changes_since(t_told))
         assert not watch.nonfinite
-        try:
-            _ctl(sock, "quit")
-        except SessionError:
-            pass  # the daemon may leave before its answer is written (see docs/reliability.md)
+        assert _ctl(sock, "quit").get("ok")  # answered before the daemon leaves (C10)
         assert _wait(lambda: not second.alive, 10.0)
     v.stop()
-    timing = _check_failsafe(read_state_log(log_path), t_kill)
-    for k, val in timing.items():
-        record_property(k, round(val, 3))
+    timing = _failsafe_timing(log_path, t_kill, record_property)
     print(f"\ncompanion kill -9: {timing}")
 
 
@@ -198,14 +200,13 @@ def test_stalled_companion_trips_the_same_failsafe(sitl_vehicle, sitl_companion,
         finally:
             os.kill(run.proc.pid, signal.SIGCONT)
         assert _wait(lambda: watch.armed is False, 40.0), [c.__dict__ for c in watch.changes]
-        # What the resumed companion does is its business (it may fly its mission to the end against a
-        # vehicle in Hold, see docs/reliability.md C12) as long as it never takes control back; bounded.
+        # The resumed companion finds its state stale or the vehicle out of Offboard (C12) and ends
+        # the flight with an error; it never takes control back (_check_failsafe).
         code = run.wait(120.0)
+        assert code != 0, run.stderr()[-2000:]
         assert not watch.nonfinite
     v.stop()
-    timing = _check_failsafe(read_state_log(log_path), t_stop)
-    for k, val in timing.items():
-        record_property(k, round(val, 3))
+    timing = _failsafe_timing(log_path, t_stop, record_property)
     print(f"\ncompanion stalled 2 s: {timing}; companion exit {code}: {run.stderr().strip().splitlines()[-1:]}")
 
 
@@ -235,7 +236,5 @@ def test_stalled_control_loop_alone_trips_the_same_failsafe(sitl_vehicle, sitl_c
         assert run.alive and _status(sock).get("state") == "idle"  # the daemon itself carries on
         assert not watch.nonfinite
     v.stop()
-    timing = _check_failsafe(read_state_log(log_path), t_stop)
-    for k, val in timing.items():
-        record_property(k, round(val, 3))
+    timing = _failsafe_timing(log_path, t_stop, record_property)
     print(f"\ncontrol loop stalled 2 s: {timing}; flight ended: {done['summary'].get('error')}")
