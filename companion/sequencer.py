@@ -92,7 +92,9 @@ class SequencerConfig:
         land_speed: mean descent speed (m/s).
         land_overshoot_m: the landing reference ends this far below the ground.
         landed_hold_s: how long "landed" must hold before disarming.
-        land_timeout_s: give up landing (FAILED) after this long.
+        land_timeout_s: give up landing (FAILED) this long after the planned descent
+            (``|dz| / land_speed``) should have reached the ground: a fixed limit failed
+            every landing from high up (a 600 s paper-helix ends 122 m up: a 244 s descent).
         reset_at_mission: also reset the attitude law (integrator) at t_m = 0; the attitude
             reference's history is always reset there (:class:`Plan`).
     """
@@ -362,8 +364,9 @@ class Sequencer:
                 self._log("landed")
                 self._enter(Phase.DISARM, now)
                 commands.append(self._send(Command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "disarm"), now))
-            elif now - self.phase_since > c.land_timeout_s:
-                self.fail(f"not landed after {c.land_timeout_s:g} s")
+            elif now > self._segment.end + c.land_timeout_s:
+                self.fail(f"not landed {c.land_timeout_s:g} s after the planned "
+                          f"{self._segment.end - self.phase_since:.0f} s descent")
         elif ph == Phase.DISARM:
             if MAV_CMD_COMPONENT_ARM_DISARM in self._acked or (vehicle.armed is False and now > self.phase_since):
                 self._log("vehicle disarmed")

@@ -272,6 +272,38 @@ def test_sequencer_land_request_in_flight() -> None:
     assert end[2] == pytest.approx(SequencerConfig().land_overshoot_m)
 
 
+
+@pytest.mark.parametrize("altitude", [2.0, 120.0])
+def test_sequencer_land_timeout_counts_from_the_planned_descent(altitude: float) -> None:
+    """From 120 m the descent at land_speed 0.5 m/s takes 241 s: a vehicle that follows it lands
+    (a fixed 40 s limit failed it); one that stays up fails land_timeout_s after the plan's end."""
+    cfg = SequencerConfig(prestream_s=0.0, land_timeout_s=10.0)
+    armed = VehicleView(armed=True, offboard=True, landed=False, ready=True)
+    results = {}
+    for follows in (True, False):
+        seq = Sequencer(make_reference(load_scenario("hover").reference), cfg)
+        seq.tick(0.0, _state(0.0), armed)
+        seq.tick(0.01, _state(0.01, (0.0, 0.0, -altitude)), armed)  # sends the arm command
+        seq.on_ack(400, 0, "MAV_RESULT_ACCEPTED")
+        seq.tick(0.015, _state(0.015, (0.0, 0.0, -altitude)), armed)
+        assert seq.phase == Phase.TAKEOFF
+        seq.request_land("test")
+        t0 = seq.phase_since  # the descent is planned from the request
+        planned = seq._segment.end - t0  # type: ignore[union-attr]
+        assert planned == pytest.approx((altitude + cfg.land_overshoot_m) / cfg.land_speed)
+        t = t0
+        while not seq.finished and seq.phase == Phase.LAND and t < t0 + planned + 30.0:
+            t = round(t + 0.1, 10)
+            z = min(0.0, float(seq._segment.sample(t).position[2])) if follows else -altitude  # type: ignore[union-attr]
+            on_ground = follows and z == 0.0
+            view = VehicleView(armed=True, offboard=True, landed=on_ground, ready=True)
+            seq.tick(t, _state(t, (0.0, 0.0, z)), view)
+        results[follows] = (seq.phase, seq.error, t - t0)
+    assert results[True][0] == Phase.DISARM, results[True]
+    phase, error, at = results[False]
+    assert phase == Phase.FAILED and "not landed 10 s after the planned" in error, results[False]
+    assert planned + 10.0 <= at <= planned + 10.0 + 0.2
+
 # -- loop timing ---------------------------------------------------------------------------------------
 
 
