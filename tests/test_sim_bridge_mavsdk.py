@@ -20,6 +20,7 @@ from mavsdk.plugins.offboard import ActuatorControl, ActuatorControlGroup, Attit
 from mavsdk.plugins.param import Param
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 from pymavlink.dialects.v20 import common as mavlink2
+from link_fault_study import wait_until
 from test_sim_bridge_helpers import SimBridge, reserve_instance
 
 pytestmark = pytest.mark.timeout(180)
@@ -29,12 +30,7 @@ HOVER_U = 0.50075383  # rotor command that hovers quad_x (THR_MDL_FAC 0.3)
 
 
 def until(cond: Callable[[], bool], timeout: float, period: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(period)
-    return cond()
+    return wait_until(cond, timeout, period)
 
 
 def groups(u: float) -> ActuatorControl:
