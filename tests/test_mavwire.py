@@ -24,7 +24,13 @@ from pymavlink.dialects.v20 import common as M
 from mavsign import Verdict, Verifier, configure_sender, parse_key
 from mavwire import AVAILABLE, HEADER_LEN, SIGNATURE_LEN, FastDecoder, decode_frame, decoders_for
 
-pytestmark = pytest.mark.skipif(not AVAILABLE, reason="pymavlink without its C CRC (fastcrc)")
+
+
+def test_the_fast_path_is_available() -> None:
+    """fastcrc is a dependency (pyproject.toml): without it every frame would silently take
+    pymavlink's slow path and the tests below would compare nothing."""
+    assert AVAILABLE
+    assert decoders_for((M.MAVLink_odometry_message,))
 
 # What the companion reads every tick or often, and what the vehicle reads from it.
 COMPANION_RX = (
