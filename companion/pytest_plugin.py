@@ -41,7 +41,7 @@ from typing import Any
 
 import pytest
 
-from companion.sitl import VehicleProcess, _child_setup, instance_free
+from companion.sitl import VehicleProcess, _child_setup, instance_free, stop_process_group
 
 BLOCK = 20
 
@@ -147,19 +147,7 @@ class CompanionRun:
             self.proc.send_signal(sig)
 
     def stop(self, timeout: float = 5.0) -> None:
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                self.proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                try:
-                    os.killpg(self.proc.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                self.proc.wait(timeout=5.0)
+        stop_process_group(self.proc, timeout)
         for f in (self._out, self._err):
             if not f.closed:
                 f.close()

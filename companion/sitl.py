@@ -58,6 +58,31 @@ def port_free(proto: str, port: int, host: str = "0.0.0.0") -> bool:
         return False
 
 
+def kill_process_group(p: subprocess.Popen | None) -> None:
+    """SIGKILL the session of child ``p`` (started with :func:`_child_setup`) and reap it."""
+    if p is None or p.poll() is not None:
+        return
+    try:
+        os.killpg(p.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    p.wait(timeout=5.0)
+
+
+def stop_process_group(p: subprocess.Popen | None, timeout: float = 5.0) -> None:
+    """SIGTERM the session of child ``p``, SIGKILL after ``timeout`` s; reaped either way."""
+    if p is None or p.poll() is not None:
+        return
+    try:
+        os.killpg(p.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass  # it died meanwhile: the wait below only reaps it
+    try:
+        p.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        kill_process_group(p)
+
+
 def instance_free(instance: int) -> bool:
     """All four ports of ``instance`` are free."""
     return all(port_free(proto, port) for proto, port in instance_ports(instance).values())
@@ -164,25 +189,12 @@ class VehicleProcess:
 
     def kill(self) -> None:
         """SIGKILL at once (tests: the vehicle dies mid-flight)."""
-        if self.proc is not None and self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            self.proc.wait(timeout=5.0)
+        kill_process_group(self.proc)
 
     def stop(self, timeout: float = 5.0) -> int | None:
         """SIGTERM, then SIGKILL after ``timeout`` s; returns the exit code."""
         p = self.proc
-        if p is not None and p.poll() is None:
-            try:
-                os.killpg(p.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                p.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.kill()
+        stop_process_group(p, timeout)
         if self._log is not None:
             self._log.close()
             self._log = None

@@ -57,7 +57,7 @@ if str(ROOT) not in sys.path:
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from companion.sitl import VehicleProcess, _child_setup, find_free_instance  # noqa: E402
+from companion.sitl import VehicleProcess, _child_setup, find_free_instance, stop_process_group  # noqa: E402
 from udp_fault_proxy import FaultProxy, LinkFaults  # noqa: E402
 
 PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
@@ -96,22 +96,7 @@ def start_companion(args: Sequence[str], log_path: Path, env: dict[str, str] | N
         out.close()
 
 
-def stop_process(p: subprocess.Popen | None, timeout: float = 5.0) -> None:
-    """SIGTERM the child's session, SIGKILL after ``timeout``."""
-    if p is None or p.poll() is not None:
-        return
-    try:
-        os.killpg(p.pid, signal.SIGTERM)
-    except ProcessLookupError:
-        return
-    try:
-        p.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        try:
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        p.wait(timeout=5.0)
+stop_process = stop_process_group  # the soak and the study stop their companions the same way
 
 
 def kill9(p: subprocess.Popen) -> None:
