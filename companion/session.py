@@ -35,7 +35,7 @@ from typing import Any
 
 from companion import console
 from companion.flight import Flight, TickOutput
-from companion.link import MSG_ID, LinkError, MavLink
+from companion.link import MSG_ID, LinkError, MavLink, mavlink
 from companion.loop import Interrupt, LoopStats, run_lockstep, run_realtime, send_setpoint
 from companion.outputs import OutputMode
 from companion.report import print_table, write_json
@@ -208,23 +208,22 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
 # and a receive and a decode here: switched off (interval -1, as PX4 clients such as MAVROS/MAVSDK do)
 # once the state streams are set up, before the first stamped set-point (sim time still 0).
 LOCKSTEP_UNUSED_STREAMS = (
-    ("ATTITUDE", 30), ("ATTITUDE_QUATERNION", 31), ("LOCAL_POSITION_NED", 32), ("GLOBAL_POSITION_INT", 33),
-    ("GPS_RAW_INT", 24), ("HIGHRES_IMU", 105), ("HOME_POSITION", 242), ("BATTERY_STATUS", 147),
-    ("ACTUATOR_OUTPUT_STATUS", 375),
+    "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU",
+    "HOME_POSITION", "BATTERY_STATUS", "ACTUATOR_OUTPUT_STATUS",
 )
 STREAMS_OFF_BUDGET_S = 1.0  # wall s to wait for their ACKs (best effort: a vehicle may refuse or drop some)
 
 
-def streams_off(link: MavLink, streams: Sequence[tuple[str, int]], events: list[Any],
+def streams_off(link: MavLink, streams: Sequence[str], events: list[Any],
                 budget_s: float = STREAMS_OFF_BUDGET_S) -> int:
-    """``SET_MESSAGE_INTERVAL`` -1 for each ``(name, msg_id)``; returns how many were ACKed ACCEPTED.
+    """``SET_MESSAGE_INTERVAL`` -1 for each message name; returns how many were ACKed ACCEPTED.
 
     Sent together, then their ACKs awaited for at most ``budget_s`` (s, wall); other
     events seen meanwhile go to ``events``. Nothing here fails the flight: a stream
     that stays on only costs time.
     """
-    for _name, msg_id in streams:
-        link.request_message_interval(msg_id, -1.0)
+    for name in streams:
+        link.request_message_interval(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), -1.0)
     acked = accepted = 0
     deadline = time.monotonic() + budget_s
     while acked < len(streams) and time.monotonic() < deadline:

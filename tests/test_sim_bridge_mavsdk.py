@@ -10,7 +10,7 @@ import math
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -29,8 +29,7 @@ HOVER_THRUST = 0.425754  # MPC_THR_HOVER of quad_x (normalized collective)
 HOVER_U = 0.50075383  # rotor command that hovers quad_x (THR_MDL_FAC 0.3)
 
 
-def until(cond: Callable[[], bool], timeout: float, period: float = 0.05) -> bool:
-    return wait_until(cond, timeout, period)
+until = wait_until
 
 
 def groups(u: float) -> ActuatorControl:
