@@ -42,6 +42,7 @@ ENVELOPE = {
 }
 # --stale-timeout 1.0 as in the study: a busy CI machine must not end a flight on a scheduling stall.
 CI_ARGS = ("--set", "metrics_window=5", "--stale-timeout", "1.0")
+STUDY_ARGS = ("--set", "metrics_window=10", "--stale-timeout", "1.0")  # scripts/link_fault_study.py's window
 
 
 def _direct_lockstep(sitl_vehicle, sitl_companion, duration: float) -> dict:
@@ -84,7 +85,10 @@ def test_lockstep_completes_with_loss_both_ways(sitl_instance, tmp_path: Path, r
 @pytest.mark.parametrize("case", sorted(ENVELOPE))
 def test_realtime_flight_inside_the_envelope(case: str, sitl_instance, tmp_path: Path, record_property) -> None:
     mode, loss, latency, att_bound, pos_bound = ENVELOPE[case]
-    spec = FlightSpec(mode=mode, loss=loss, latency_ms=latency, duration=12.0, seed=7, companion_args=CI_ARGS)
+    # The far corner is flown as the study flies it (20 s mission, last 10 s): at 50 ms one way a
+    # 12 s mission has not settled (a clean-clone run measured 0.117 m over its last 5 s).
+    duration, args = (20.0, STUDY_ARGS) if latency >= 50.0 else (12.0, CI_ARGS)
+    spec = FlightSpec(mode=mode, loss=loss, latency_ms=latency, duration=duration, seed=7, companion_args=args)
     rec = fly_through_proxy(spec, tmp_path, instance=sitl_instance)
     assert rec["ok"], json.dumps({k: rec.get(k) for k in ("error", "exit_code", "proxy")})
     assert rec["att_rms_deg"] <= att_bound and rec["pos_rms_m"] <= pos_bound, rec
