@@ -11,7 +11,7 @@ Modules, one job each (frames NED/FRD, SI units; MAVLink units only in ``link``)
 * :mod:`companion.outputs`: output modes, set-point types, thrust normalisation, rate law.
 * :mod:`companion.sequencer`: the flight lifecycle state machine and the mission clock.
 * :mod:`companion.safety`: stale state, lost heartbeat, never-send-NaN.
-* :mod:`companion.metrics`: the DESIGN 8 steady-state metrics.
+* :mod:`companion.metrics`: the ARCHITECTURE.md section 8 steady-state metrics.
 * :mod:`companion.flight`: sequencer + control stack + safety + metrics, per tick.
 * :mod:`companion.loop`: the real-time fixed-rate loop (timing stats) and the lockstep driver.
 * :mod:`companion.session`: connect, set up streams, fly, summarise (``fly``/``demo``).

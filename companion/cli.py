@@ -54,7 +54,7 @@ from companion.outputs import OutputMode
 from companion.safety import SafetyConfig
 from companion.session import EXIT_INTERRUPTED, EXIT_LINK_LOST, EXIT_USAGE, FlyOptions, SessionError
 from companion.urls import DEFAULT_URL, UrlError, parse_url
-from scenario.cli_options import (
+from geopid.cli import (
     HintingParser,
     add_signing_key_option,
     check_rerun_spec,
@@ -65,7 +65,7 @@ from scenario.cli_options import (
 
 
 class _Parser(HintingParser):
-    """The shared one-line error (:class:`scenario.cli_options.HintingParser`), always as ``companion: error:``."""
+    """The shared one-line error (:class:`geopid.cli.HintingParser`), always as ``companion: error:``."""
 
     error_prog = "companion"
     exit_code = EXIT_USAGE
@@ -224,8 +224,8 @@ def _cmd_fly(ns: argparse.Namespace, interrupt: Interrupt) -> int:
 
 def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
     """``companion demo`` (module docstring): vehicle up, flight, vehicle down, summary."""
-    from flightview import new_recording_id, parse_sink_spec
-    from flightview.sinks import expand_path
+    from geopid.view import new_recording_id, parse_sink_spec
+    from geopid.view.sinks import expand_path
 
     from companion.report import print_table, write_json
     from companion.session import EXIT_FLIGHT_FAILED, fly, load_setup, open_recorder, recording_summary, vehicle_sink_spec
@@ -350,7 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGINT, on_sigint)
     signal.signal(signal.SIGTERM, on_sigint)
     from mixer.airframe import AirframeError
-    from scenario import ScenarioError
+    from geopid.scenario import ScenarioError
 
     from companion.link import LinkError
 

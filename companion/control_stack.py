@@ -18,7 +18,7 @@ Per mode (:mod:`companion.outputs`):
 * ``rates``: position loop and attitude reference; ``GeometricRateLaw`` turns the
   attitude error into body rates; the set-point is ``(rates, f normalized)``.
 
-The errors of DESIGN.md section 8 are computed here for every mode, against the
+The errors of ARCHITECTURE.md section 8 are computed here for every mode, against the
 companion's own ``R_d`` and ``Omega_d``: ``Q = R_d^T R``, ``omega = Omega - Q^T Omega_d``,
 position error ``b - b_d``. The torque ``tau`` is known only in motors mode (it is
 the allocator's delivered torque); in the attitude modes it is computed onboard.
@@ -52,8 +52,8 @@ from companion.outputs import (
 from companion.state_estimate import StateEstimate
 from mixer.airframe import Airframe
 from mixer.allocation import Allocator
-from scenario import Scenario
-from so3 import quat_from_matrix
+from geopid.scenario import Scenario
+from geopid.so3 import quat_from_matrix
 
 Array = NDArray[np.float64]
 

@@ -65,7 +65,7 @@ from companion.session import (
     load_setup,
     open_recorder,
 )
-from scenario import ScenarioError
+from geopid.scenario import ScenarioError
 
 
 def default_control_path(url_port: int | None = None) -> Path:

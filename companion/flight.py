@@ -69,8 +69,8 @@ from companion.safety import AuthorityLoss, AuthorityMonitor, SafetyMonitor, Ver
 from companion.sequencer import FLYING_PHASES, Command, Phase, Plan, Sequencer, SequencerConfig, VehicleView
 from companion.state_estimate import StateEstimate
 from mixer.airframe import Airframe
-from scenario import Scenario
-from so3 import quat_from_matrix
+from geopid.scenario import Scenario
+from geopid.so3 import quat_from_matrix
 
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_SEVERITY_WARNING = 4
@@ -411,13 +411,13 @@ class Flight:
         return Command(21, (), "land")  # MAV_CMD_NAV_LAND
 
     def _record_state(self, state: StateEstimate) -> None:
-        from flightview import VehicleSample
+        from geopid.view import VehicleSample
 
         self._last_state_t = state.t
         self.recorder.record(VehicleSample(state.t, state.position, state.q, state.velocity, state.omega))
 
     def _record(self, state: StateEstimate, out: ControlOutput) -> None:
-        from flightview import ControlSample
+        from geopid.view import ControlSample
 
         sp = out.setpoint
         self.recorder.record(ControlSample(
@@ -432,7 +432,7 @@ class Flight:
     # -- results ------------------------------------------------------------------------------
 
     def mission_metrics(self) -> Metrics:
-        """DESIGN 8 metrics over the last ``metrics_window`` s of the mission flown."""
+        """ARCHITECTURE.md section 8 metrics over the last ``metrics_window`` s of the mission flown."""
         window = min(self.scenario.metrics_window, self.sequencer.config.duration)
         return self.metrics.metrics(window)
 

@@ -55,9 +55,9 @@ chunks each; an incomplete one is handed on after :data:`STATUSTEXT_FLUSH_S`
 marked ``[incomplete]``. Every text is sanitised (:func:`sanitize_text`: control
 and format characters escaped, bounded length) before anyone prints it.
 
-Signing (``signing=`` a :class:`mavsign.SigningKey`, CLI ``--signing-key``): we
+Signing (``signing=`` a :class:`geopid.mavlink.signing.SigningKey`, CLI ``--signing-key``): we
 sign everything we send (pymavlink's signing, ``link_id`` 0, timestamp from the
-wall clock) and dispatch only what :class:`mavsign.Verifier` accepts from the
+wall clock) and dispatch only what :class:`geopid.mavlink.signing.Verifier` accepts from the
 vehicle: correctly signed, newer than the last frame of its stream, or unsigned
 RADIO_STATUS. Everything else is counted (:attr:`MavLink.signing_counters`) and
 dropped before it can touch the vehicle state, the ACKs or the STATUSTEXTs. With
@@ -99,7 +99,7 @@ import numpy as np  # noqa: E402
 
 from companion import console  # noqa: E402
 from companion.state_estimate import AttitudePositionFuser, StateEstimate, make_state  # noqa: E402
-from mavsign import (  # noqa: E402
+from geopid.mavlink.signing import (  # noqa: E402
     SigningCounters,
     SigningKey,
     Verdict,
@@ -108,9 +108,9 @@ from mavsign import (  # noqa: E402
     frame_info,
     refresh_timestamp,
 )
-from mavwire import decode_frame, decoders_for  # noqa: E402
-from mavwire.fast_decode import mavlink2 as _mavwire_dialect  # noqa: E402
-from so3 import matrix_from_quat, quat_normalize  # noqa: E402
+from geopid.mavlink.wire import decode_frame, decoders_for  # noqa: E402
+from geopid.mavlink.wire.fast_decode import mavlink2 as _mavwire_dialect  # noqa: E402
+from geopid.so3 import matrix_from_quat, quat_normalize  # noqa: E402
 from companion.urls import LinkUrl, UrlError, parse_url  # noqa: E402
 
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
@@ -150,12 +150,12 @@ MSG_ID = {
     "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331, "ACTUATOR_OUTPUT_STATUS": 375,
 }
 
-# What the vehicle sends that we read (module docstring), decoded per datagram by mavwire (one
+# What the vehicle sends that we read (module docstring), decoded per datagram by geopid.mavlink.wire (one
 # precompiled struct each, CRC with CRC_EXTRA checked, the message object pymavlink builds; the
 # signing gate still judges the raw frame) instead of pymavlink's generic parser: ODOMETRY once per
 # control tick in lockstep, the rest at a few Hz. Anything else, and any datagram that is not
 # exactly one good frame of these types, goes through pymavlink as before. Only when pymavlink's
-# dialect here is the one mavwire decodes (MAVLINK20, common).
+# dialect here is the one geopid.mavlink.wire decodes (MAVLINK20, common).
 _FAST_RX = decoders_for((
     mavlink.MAVLink_odometry_message, mavlink.MAVLink_heartbeat_message, mavlink.MAVLink_command_ack_message,
     mavlink.MAVLink_sys_status_message, mavlink.MAVLink_extended_sys_state_message,
@@ -659,7 +659,7 @@ class MavLink:
                 conn.post_message(msg)
                 return msg
             self._drop_partial_frame(mav)
-        # pymavlink mavudp.recv_msg (mavutil.py), with mavwire's decode first for the hot types.
+        # pymavlink mavudp.recv_msg (mavutil.py), with geopid.mavlink.wire's decode first for the hot types.
         # A fast-decoded message skips mavfile.post_message (pymavlink's per-connection message
         # table and loss count, which nothing here reads).
         data = conn.recv()

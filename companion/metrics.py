@@ -1,4 +1,4 @@
-"""Steady-state flight metrics of DESIGN.md section 8, companion side.
+"""Steady-state flight metrics of ARCHITECTURE.md section 8, companion side.
 
 Over the last ``window`` seconds of the mission (mission clock, s):
 
@@ -36,7 +36,7 @@ METRIC_KEYS = ("att_rms_deg", "att_max_deg", "omega_rms", "pos_rms_m", "tau_mean
 
 @dataclass(frozen=True)
 class Metrics:
-    """The DESIGN 8 metrics (see module docstring); ``n`` samples in the window."""
+    """The ARCHITECTURE.md section 8 metrics (see module docstring); ``n`` samples in the window."""
 
     att_rms_deg: float
     att_max_deg: float
@@ -74,10 +74,10 @@ def _window_start(t_end: float, window: float, dt: float) -> float:
 
 def steady_state_metrics(t: ArrayLike, att_err_rad: ArrayLike, omega_err_norm: ArrayLike, pos_err_norm: ArrayLike,
                          tau_norm: ArrayLike | None, window: float, t_end: float | None = None) -> Metrics:
-    """DESIGN 8 metrics over the samples with ``t >= t_end - window`` (all arrays (N,)).
+    """ARCHITECTURE.md section 8 metrics over the samples with ``t >= t_end - window`` (all arrays (N,)).
 
     The one definition of these metrics: the SITL flight (this module) and the
-    in-process loop (``scripts/offline_loop.py``) both call it, so that their
+    in-process loop (``geopid/lab/offline.py``) both call it, so that their
     numbers compare like for like.
 
     Args:
@@ -221,7 +221,7 @@ class MetricsCollector:
         return self._rows()
 
     def metrics(self, window: float) -> Metrics:
-        """DESIGN 8 metrics over the last ``window`` s (:func:`steady_state_metrics`).
+        """ARCHITECTURE.md section 8 metrics over the last ``window`` s (:func:`steady_state_metrics`).
 
         Only the window's rows are read (and the sample times, for the median interval).
         A ``window`` longer than the collector keeps, after it has dropped samples, covers

@@ -25,7 +25,7 @@ So for a collective thrust ``f`` (N, along body -z)::
 
     thrust_normalized = f / T_max,      T_max = sum_i ct_i * (-axis_i . e3)
 
-(``px4_control.thrust_mapping.newtons_to_thrust``), and the hover value PX4
+(``geopid.px4.thrust_mapping.newtons_to_thrust``), and the hover value PX4
 calls ``MPC_THR_HOVER`` is ``m g / T_max`` (``hover_thrust``; 0.426 for the
 paper's quad-X). For a real vehicle whose rotors we do not model, give its
 measured hover thrust ``H`` instead (``--hover-thrust``): then
@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mixer.airframe import Airframe
-from px4_control.thrust_mapping import hover_thrust as airframe_hover_thrust
+from geopid.px4.thrust_mapping import hover_thrust as airframe_hover_thrust
 
 from companion.safety import all_finite, clip01
 

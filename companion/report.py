@@ -2,7 +2,7 @@
 
 Keys (stable; tests and scripts read them):
 
-* DESIGN 8 metrics over the last ``metrics_window`` s of the mission:
+* ARCHITECTURE.md section 8 metrics over the last ``metrics_window`` s of the mission:
   ``att_rms_deg``, ``att_max_deg``, ``omega_rms``, ``pos_rms_m``, ``tau_mean``,
   ``tau_max`` (null in the attitude and rates modes: the torque is computed
   onboard), ``diverged``;
@@ -18,7 +18,7 @@ Keys (stable; tests and scripts read them):
   ``--rerun off``), see :func:`companion.session.recording_summary`;
 * ``signing``: null without ``--signing-key``, else the vehicle frames by verdict
   (``accepted``, ``unsigned_allowed``, ``rejected``, ``unsigned``, ``bad_signature``,
-  ``replayed``; :class:`mavsign.SigningCounters`);
+  ``replayed``; :class:`geopid.mavlink.signing.SigningCounters`);
 * ``lost``: null, ``"vehicle"`` (nothing heard from its autopilot for the heartbeat
   timeout) or ``"state"`` (its state stream went stale while it was still heard);
   ``left_offboard``: null, or the mode the vehicle switched to by itself in flight

@@ -13,7 +13,7 @@ Sequence of one :func:`fly_mission` on an open link:
    nothing streams). Without ODOMETRY after a second (a real PX4 whose ODOMETRY
    stream is off), ATTITUDE_QUATERNION and LOCAL_POSITION_NED at the control rate instead.
 2. the loop driver (:mod:`companion.loop`) flies the :class:`companion.flight.Flight`;
-3. the summary (:mod:`companion.report`) with the DESIGN 8 metrics and the loop timing.
+3. the summary (:mod:`companion.report`) with the ARCHITECTURE.md section 8 metrics and the loop timing.
 
 Exit codes: 0 flown; 1 the flight failed (a refusal, a timeout, divergence, a
 controller failure, the vehicle left Offboard by itself, a flight whose metrics
@@ -43,7 +43,7 @@ from companion.safety import SafetyConfig, SafetyMonitor
 from companion.sequencer import Phase, SequencerConfig
 from companion.urls import DEFAULT_URL
 from mixer.airframe import Airframe, AirframeError, default_airframe, load_airframe
-from scenario import Scenario, load_scenario
+from geopid.scenario import Scenario, load_scenario
 
 EXIT_OK = 0
 EXIT_FLIGHT_FAILED = 1
@@ -104,7 +104,7 @@ class FlyOptions:
     sequencer: SequencerConfig = field(default_factory=SequencerConfig)
     recording_id: str | None = None
     rerun_state: bool = True
-    signing: Any = None  # mavsign.SigningKey (--signing-key) or None
+    signing: Any = None  # geopid.mavlink.signing.SigningKey (--signing-key) or None
     print_summary: bool = True
 
 
@@ -139,7 +139,7 @@ def control_rate(opts: FlyOptions, sc: Scenario) -> float:
 
 
 def connect(url: str, timeout: float, interrupt: Interrupt | None = None, signing: Any = None) -> MavLink:
-    """Open the link (signed with ``signing``, a ``mavsign.SigningKey``), start our heartbeat,
+    """Open the link (signed with ``signing``, a ``geopid.mavlink.signing.SigningKey``), start our heartbeat,
     wait for the vehicle's. Raises LinkError."""
     link = MavLink(url, signing=signing).open()
     link.start_heartbeat()
@@ -307,7 +307,7 @@ def vehicle_sink_spec(recorder: Any | None) -> str:
 
 def open_recorder(spec: str, recording_id: str | None, airframe: Airframe) -> Any | None:
     """A flightview recorder for the companion role, or None for ``off``."""
-    from flightview import FlightRecorder, parse_sink_spec
+    from geopid.view import FlightRecorder, parse_sink_spec
 
     sink = parse_sink_spec(spec)
     if sink.is_off:

@@ -4,7 +4,7 @@ Used by ``companion demo`` and by the pytest plugin. The companion never
 imports ``sim_bridge``: the vehicle is a separate process and the two meet only
 over MAVLink on 127.0.0.1 (docs/CONTRACTS.md).
 
-PX4 SITL port plan for instance ``i`` (DESIGN.md section 4): the vehicle's
+PX4 SITL port plan for instance ``i`` (ARCHITECTURE.md section 4): the vehicle's
 offboard link binds UDP ``14580+i`` and sends to ``14540+i`` (where the
 companion listens), its GCS link binds ``18570+i`` and sends to 14550, and the
 simulator interface is TCP ``4560+i``. An instance is *free* when all four of

@@ -1,6 +1,6 @@
 """The vehicle state the controllers see, and how it is assembled from telemetry.
 
-Frames and units (DESIGN.md section 2): world NED, body FRD, ``R`` body to
+Frames and units (ARCHITECTURE.md section 2): world NED, body FRD, ``R`` body to
 world, quaternion ``(w, x, y, z)``, SI units. Times: ``t`` is the vehicle's
 clock (s; simulated time in lockstep), ``received`` the companion's
 ``time.monotonic()`` (s) when the message arrived.
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from so3 import matrix_from_quat, quat_normalize
+from geopid.so3 import matrix_from_quat, quat_normalize
 
 Array = NDArray[np.float64]
 

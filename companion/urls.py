@@ -133,5 +133,5 @@ def parse_url(text: str) -> LinkUrl:
 
 
 def sitl_url(instance: int, host: str = "127.0.0.1") -> str:
-    """URL the companion listens on for PX4 SITL instance ``instance`` (DESIGN 4: 14540 + i)."""
+    """URL the companion listens on for PX4 SITL instance ``instance`` (ARCHITECTURE.md section 4: 14540 + i)."""
     return f"udpin://{host}:{14540 + int(instance)}"

@@ -1,6 +1,6 @@
 """Airframe geometry, control effectiveness, allocation and the motor thrust curve.
 
-Units and frames (DESIGN.md section 2): body FRD, SI units. A *wrench* is the
+Units and frames (ARCHITECTURE.md section 2): body FRD, SI units. A *wrench* is the
 6-vector ``[tau_x, tau_y, tau_z, F_x, F_y, F_z]`` in body FRD (N m, N), the row
 order of PX4's control-effectiveness matrix. A motor's *normalized thrust*
 ``t`` in [0, 1] is its thrust divided by its ``ct``; its *command* ``u`` in

@@ -8,7 +8,7 @@ the four rows a multicopter controls, ``c = [tau_x, tau_y, tau_z, F_z]``
    ``M = pinv(B4)`` (n, 4), ``B4`` the rows 0, 1, 2, 5 of ``B``. ``M`` is
    computed once; the hot path is plain float arithmetic on n numbers,
    because numpy's per-call overhead on 4- to 8-vectors is larger than the
-   arithmetic (DESIGN.md section 7: this runs in a 250 Hz loop).
+   arithmetic (ARCHITECTURE.md section 7: this runs in a 250 Hz loop).
 2. If ``t`` lies in [0, 1]^n the demand is met exactly and returned.
    For ``n > 4`` rotors a ``t`` outside the box may still have a feasible
    neighbour with the same wrench in the null space of ``B4``; a few

@@ -25,7 +25,7 @@ Usage::
 Exit codes: 0 flown and disarmed; 1 a refusal or timeout (the message says which);
 2 a usage error; 130 interrupted. Thrust: the normalized hover thrust ``--hover-thrust``
 (0.426 for the bundled paper quadrotor: m g / total rotor thrust,
-``px4_control.thrust_mapping.hover_thrust``) plus a PD term on altitude.
+``geopid.px4.thrust_mapping.hover_thrust``) plus a PD term on altitude.
 """
 
 from __future__ import annotations

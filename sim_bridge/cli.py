@@ -14,7 +14,7 @@ airframe, integrator, physics step, actuation, motor lag, disturbance), then
 the defaults (bundled ``quad_x`` airframe, paper integrator, 250 Hz, rotors
 with the airframe's motor lag, no disturbance).
 
-Signing (``--signing-key PATH``, key file format in :mod:`mavsign.keys`: 64 hex
+Signing (``--signing-key PATH``, key file format in :mod:`geopid.mavlink.signing.keys`: 64 hex
 digits, or PX4's 40-byte ``mavlink-signing-key.bin``): both links sign what they
 send and ignore unsigned, wrongly signed and replayed messages (counted in
 SYS_STATUS ``errors_comm``, reported by STATUSTEXT). Without it, ``--bind`` to an
@@ -47,8 +47,8 @@ from pathlib import Path
 from typing import Any
 
 from mixer.airframe import AirframeError, default_airframe_path, load_airframe
-from px4_control.thrust_mapping import hover_thrust
-from scenario.cli_options import (
+from geopid.px4.thrust_mapping import hover_thrust
+from geopid.cli import (
     HintingParser,
     add_signing_key_option,
     check_rerun_spec,
@@ -211,7 +211,7 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     if args.set and not args.scenario:
         raise UsageError("--set needs --scenario")
     if args.scenario:
-        from scenario import ScenarioError, load_scenario
+        from geopid.scenario import ScenarioError, load_scenario
 
         try:
             sc = load_scenario(args.scenario, args.set)

@@ -8,9 +8,9 @@ heard from (PX4 ``MavlinkReceiver`` updates the link's ``_src_addr``).
 Each datagram is parsed on its own: a packet cut short at the end of a
 datagram is a malformed packet, never glued to the next datagram.
 
-Signing (``--signing-key``, :mod:`mavsign`): the link signs everything it
+Signing (``--signing-key``, :mod:`geopid.mavlink.signing`): the link signs everything it
 sends (pymavlink's signing, its own ``link_id``: 0 offboard, 1 GCS) and passes
-on only frames that :class:`mavsign.Verifier` accepts: correctly signed, with
+on only frames that :class:`geopid.mavlink.signing.Verifier` accepts: correctly signed, with
 a timestamp newer than the last one of their ``(sysid, compid, link_id)``
 stream, or unsigned RADIO_STATUS. Refused frames are counted
 (``counters.rx_unsigned``, ``rx_bad_signature``, ``rx_replayed``) and dropped;
@@ -22,7 +22,7 @@ decoded with one precompiled ``struct`` each instead of pymavlink's generic
 parser, when the datagram holds exactly one well-formed MAVLink 2 frame of such
 a type; the CRC (with the message's CRC_EXTRA) is checked all the same, the
 signature check is the same (:meth:`Link._verify` reads the raw frame), and the
-message object is the one pymavlink would build (:mod:`mavwire.fast_decode`;
+message object is the one pymavlink would build (:mod:`geopid.mavlink.wire.fast_decode`;
 ``tests/test_mavwire.py`` and ``tests/test_vehicle_reliability.py`` compare them).
 Anything else goes through pymavlink.
 """
@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavsign import FrameInfo, SigningKey, Verdict, Verifier, configure_sender, refresh_timestamp
-from mavwire import decode_frame, decoders_for
+from geopid.mavlink.signing import FrameInfo, SigningKey, Verdict, Verifier, configure_sender, refresh_timestamp
+from geopid.mavlink.wire import decode_frame, decoders_for
 from sim_bridge.udp import Address, receive_datagrams, send_datagram
 
 log = logging.getLogger(__name__)
@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 # Datagrams read per poll of one socket (keeps one busy peer from starving the loop).
 _MAX_BATCH = 256
 
-# The set-points of a lockstep companion (one per tick) and heartbeats, decoded by mavwire
+# The set-points of a lockstep companion (one per tick) and heartbeats, decoded by geopid.mavlink.wire
 # (one struct each, CRC checked, the message pymavlink would build); the rest by pymavlink.
 _FAST = decoders_for((
     mavlink2.MAVLink_set_actuator_control_target_message, mavlink2.MAVLink_set_attitude_target_message,

@@ -9,9 +9,9 @@ Set-point to actuation, one call per physics step, all loops at the physics rate
         --> Allocator (PX4 sequential desaturation, MC_AIRMODE) --> rotor commands u
     MotorSetpoint --> u as given (our direct-motor extension)
 
-The laws are :mod:`px4_control` (PX4 ``mc_pos_control``, ``mc_att_control``,
+The laws are :mod:`geopid.px4` (PX4 ``mc_pos_control``, ``mc_att_control``,
 ``mc_rate_control``); the thrust and torque scaling is
-:mod:`px4_control.thrust_mapping`; allocation is :class:`mixer.allocation.Allocator`.
+:mod:`geopid.px4.thrust_mapping`; allocation is :class:`mixer.allocation.Allocator`.
 Gains come from the parameter table (``MPC_*``, ``MC_*``, ``MC_AIRMODE``,
 ``THR_MDL_FAC``) and follow every PARAM_SET.
 
@@ -22,7 +22,7 @@ rotor limits; the commands are still computed for telemetry. Direct motor
 set-points always go through the rotors.
 
 Angular acceleration for the rate D term: finite difference of the body rate,
-low-passed at PX4's ``IMU_DGYRO_CUTOFF`` (as ``px4_control.cascade`` does).
+low-passed at PX4's ``IMU_DGYRO_CUTOFF`` (as ``geopid.px4.cascade`` does).
 The rate integral is held while landed (PX4 ``RateControl::update(landed)``).
 """
 
@@ -37,14 +37,14 @@ from numpy.typing import NDArray
 
 from mixer.airframe import Airframe
 from mixer.allocation import Allocator
-from px4_control import AttitudeControl, PositionControl, PositionControlParams, RateControl
-from px4_control.cascade import IMU_DGYRO_CUTOFF
-from px4_control.thrust_mapping import torque_scale
+from geopid.px4 import AttitudeControl, PositionControl, PositionControlParams, RateControl
+from geopid.px4.cascade import IMU_DGYRO_CUTOFF
+from geopid.px4.thrust_mapping import torque_scale
 from sim_bridge.navigator import yaw_of
 from sim_bridge.params import ParamTable
 from sim_bridge.plant.state import VehicleState
 from sim_bridge.setpoints import AttitudeSetpoint, Idle, MotorSetpoint, PositionSetpoint, RateSetpoint, Setpoint
-from so3 import quat_from_matrix
+from geopid.so3 import quat_from_matrix
 
 Array = NDArray[np.float64]
 

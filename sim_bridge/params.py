@@ -20,7 +20,7 @@ Sources of the defaults:
 * navigator: ``MIS_TAKEOFF_ALT`` 2.5 m (``mission_params.c``);
 * ``SYS_FAILURE_EN`` 0: MAV_CMD_INJECT_FAILURE refused until set to 1 (PX4 ``failure_injection``);
 * mc_pos_control, mc_att_control, mc_rate_control: the defaults in
-  :mod:`px4_control` (which cite PX4's ``*_params.yaml``);
+  :mod:`geopid.px4` (which cite PX4's ``*_params.yaml``);
 * ``MPC_TKO_SPEED`` 1.5 m/s, ``MPC_LAND_SPEED`` 0.7 m/s
   (``multicopter_takeoff_land_params.yaml`` / ``mc_pos_control_params.c``);
 * ``MPC_THR_HOVER`` and ``THR_MDL_FAC`` from the airframe (PX4 would have them
@@ -42,10 +42,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 from mixer.airframe import Airframe
-from px4_control import attitude_control as pxa
-from px4_control import position_control as pxp
-from px4_control import rate_control as pxr
-from px4_control.thrust_mapping import hover_thrust
+from geopid.px4 import attitude_control as pxa
+from geopid.px4 import position_control as pxp
+from geopid.px4 import rate_control as pxr
+from geopid.px4.thrust_mapping import hover_thrust
 
 # PX4 mc_pos_control_params.c: MPC_THR_HOVER min 0.1, max 0.8 (normalised thrust).
 HOVER_THRUST_RANGE = (0.1, 0.8)

@@ -54,7 +54,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavsign import RateLimit, SigningKey, Verifier
+from geopid.mavlink.signing import RateLimit, SigningKey, Verifier
 
 from sim_bridge.clock import RealTimeClock
 from sim_bridge.endpoint import Endpoint
@@ -119,7 +119,7 @@ class ServerConfig:
         recording_id: rerun recording id (None: flightview's default).
         home: geographic origin of the local frame.
         duration: stop after this much simulated time (s), None: run until signalled.
-        signing: MAVLink 2 signing key (:mod:`mavsign`), or None: unsigned links.
+        signing: MAVLink 2 signing key (:mod:`geopid.mavlink.signing`), or None: unsigned links.
     """
 
     instance: int = 0
@@ -185,7 +185,7 @@ class SimServer:
         self.recorder = None
         self._rerun_every = 1
         if cfg.rerun and cfg.rerun != "off":
-            from flightview import FlightRecorder
+            from geopid.view import FlightRecorder
 
             self.recorder = FlightRecorder(cfg.rerun, recording_id=cfg.recording_id, airframe=sim.airframe,
                                            role="vehicle")  # fmt: skip
@@ -347,8 +347,8 @@ class SimServer:
         if self.state_log is not None:
             self.state_log.write(sim)
         if self.recorder is not None and sim.steps % self._rerun_every == 0:
-            from flightview import VehicleSample
-            from so3 import quat_from_matrix
+            from geopid.view import VehicleSample
+            from geopid.so3 import quat_from_matrix
 
             s = sim.state
             self.recorder.record(VehicleSample(sim.t, s.position, quat_from_matrix(s.R), s.velocity, s.omega,

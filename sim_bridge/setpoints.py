@@ -1,8 +1,8 @@
 """Set-points the vehicle can fly, as plain values in SI units (no MAVLink here).
 
-Frames (DESIGN.md section 2): world NED, body FRD, quaternions ``(w, x, y, z)``
+Frames (ARCHITECTURE.md section 2): world NED, body FRD, quaternions ``(w, x, y, z)``
 body to world. Thrust is PX4's *normalized collective thrust* in [0, 1] along
-body ``-z`` (``px4_control.thrust_mapping``); rotor commands ``u`` are the ESC
+body ``-z`` (``geopid.px4.thrust_mapping``); rotor commands ``u`` are the ESC
 inputs in [0, 1] before the thrust curve (docs/CONTRACTS.md).
 
 The endpoint builds these from SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED,

@@ -19,7 +19,7 @@ from typing import TextIO
 import numpy as np
 
 from sim_bridge.sim import Simulation
-from so3 import quat_from_matrix
+from geopid.so3 import quat_from_matrix
 
 _I3 = np.eye(3)
 

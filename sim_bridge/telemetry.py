@@ -37,7 +37,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sim_bridge.geo import GeoReference
 from sim_bridge.modes import Mode
 from sim_bridge.sim import Simulation
-from so3 import euler_zyx_from_matrix, quat_from_matrix
+from geopid.so3 import euler_zyx_from_matrix, quat_from_matrix
 
 M = mavlink2
 

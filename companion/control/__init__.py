@@ -1,4 +1,4 @@
-"""The companion's control laws: pure classes, no MAVLink, no sockets (DESIGN.md section 1).
+"""The companion's control laws: pure classes, no MAVLink, no sockets (ARCHITECTURE.md section 1).
 
 * :mod:`companion.control.reference`: desired trajectories with analytic derivatives.
 * :mod:`companion.control.position`: the paper's position loop (Sasi2018 eq. 18), thrust

@@ -54,8 +54,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from so3 import exp, hat, log
-from so3.maps import log_entries
+from geopid.so3 import exp, hat, log
+from geopid.so3.maps import log_entries
 
 Array = NDArray[np.float64]
 

@@ -1,7 +1,7 @@
 """The paper's position loop (its eq. for ``f``, from ref. Sasi2018 eq. 18) and the desired attitude.
 
 Frames: world NED (``e3`` points down, gravity ``+g e3``), body FRD, thrust
-``f >= 0`` along body ``-z`` (DESIGN.md section 2), so the translational
+``f >= 0`` along body ``-z`` (ARCHITECTURE.md section 2), so the translational
 dynamics are ``m dv/dt = m g e3 - f R e3 + F_ext``.
 
 Define (all world NED, N)

@@ -10,7 +10,7 @@ derivatives are those of the unwrapped angle.
 
 Kinds (``[reference] kind``; :class:`scenario.ReferenceConfig`):
 
-* ``helix``: DESIGN.md section 8,
+* ``helix``: ARCHITECTURE.md section 8,
   ``b_d(t) = (r cos wt, r sin wt, z0 - c t)``, ``w = 2 pi / period``, heading
   tangent to the path ``psi_d = w t + pi/2`` (or fixed ``yaw``).
 * ``hover``: constant position and heading.
@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from scenario.config import ReferenceConfig
+from geopid.scenario.config import ReferenceConfig
 
 Array = NDArray[np.float64]
 
@@ -162,7 +162,7 @@ def smooth_blend(tau: float) -> tuple[float, float, float, float, float]:
 
 
 class Helix(Reference):
-    """DESIGN.md section 8: ``b_d = (r cos wt, r sin wt, z0 - c t)``, ``psi_d = wt + pi/2``.
+    """ARCHITECTURE.md section 8: ``b_d = (r cos wt, r sin wt, z0 - c t)``, ``psi_d = wt + pi/2``.
 
     Args:
         radius: r (m). period: 2 pi / w (s). climb_rate: c (m/s, upward; NED z decreases).

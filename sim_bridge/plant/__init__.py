@@ -1,6 +1,6 @@
 """The simulated vehicle's physics: rigid body, rotors, disturbance, ground.
 
-World NED, body FRD, ``R`` body to world, SI units (DESIGN.md section 2).
+World NED, body FRD, ``R`` body to world, SI units (ARCHITECTURE.md section 2).
 
 * :class:`VehicleState` -- immutable state value (``state.py``).
 * :class:`Quadrotor` -- one vehicle; ``step`` (rotor commands through thrust

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mixer.airframe import Airframe
 from mixer.thrust_curve import command_to_thrust
-from so3.euler import matrix_from_euler_zyx
+from geopid.so3.euler import matrix_from_euler_zyx
 
 from sim_bridge.plant.disturbance import DisturbanceLike, SinusoidDisturbance
 from sim_bridge.plant.quadrotor import Quadrotor, check_step, lag_factors

@@ -5,7 +5,7 @@
 ``D`` is in body FRD, N m. The plant accepts:
 
 * ``None``: no disturbance;
-* :class:`SinusoidDisturbance`: DESIGN.md section 8,
+* :class:`SinusoidDisturbance`: ARCHITECTURE.md section 8,
   ``D(t) = c + a * sin(omega t + phase)`` elementwise;
 * any callable ``(t, state) -> (3,)`` (the single-vehicle plant passes a
   :class:`~sim_bridge.plant.state.VehicleState`; the batch plant passes its
@@ -45,7 +45,7 @@ def _three(value: ArrayLike, name: str) -> tuple[float, float, float]:
 
 @dataclass(frozen=True, init=False)
 class SinusoidDisturbance:
-    """``D(t) = constant + amplitude * sin(omega * t + phase)``, elementwise (DESIGN.md section 8).
+    """``D(t) = constant + amplitude * sin(omega * t + phase)``, elementwise (ARCHITECTURE.md section 8).
 
     Attributes:
         constant: (3,) N m, body FRD.

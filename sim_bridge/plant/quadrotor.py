@@ -1,6 +1,6 @@
 """Single-vehicle multicopter plant: commands -> thrust curve -> motor lag -> wrench -> rigid body.
 
-Frames and units (DESIGN.md section 2): world NED, body FRD, ``R`` body to
+Frames and units (ARCHITECTURE.md section 2): world NED, body FRD, ``R`` body to
 world, gravity ``+g e3``, SI units.
 
 One step ``k -> k+1`` of length ``h`` (s), a pure function of
@@ -21,7 +21,7 @@ One step ``k -> k+1`` of length ``h`` (s), a pure function of
    (``mixer.effectiveness_matrix``); the disturbance torque ``D(t_k, state_k)``
    is added to ``tau``.
 4. Rotation by the selected integrator (:mod:`sim_bridge.plant.rotation`).
-5. Translation by semi-implicit Euler (DESIGN.md section 8), force from the
+5. Translation by semi-implicit Euler (ARCHITECTURE.md section 8), force from the
    attitude at ``k``: ``m dv/dt = m g e3 + R F`` (for a quadrotor ``F = -f e3``),
    ``v_{k+1} = v_k + h a_k``, ``p_{k+1} = p_k + h v_{k+1}``.
 6. Ground (optional), the plane ``z = 0`` (NED: ``z >= 0`` is at or below it).
@@ -40,7 +40,7 @@ One step ``k -> k+1`` of length ``h`` (s), a pure function of
    not fall through.
 
 ``step_wrench`` skips 1-3: the collective thrust ``f`` (N, along body ``-z``)
-and body torque are applied directly (the paper-study variant, DESIGN.md
+and body torque are applied directly (the paper-study variant, docs/ARCHITECTURE.md
 section 8) and ``motors`` is carried over unchanged.
 """
 
@@ -56,7 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 from mixer.airframe import Airframe
 from mixer.effectiveness import effectiveness_matrix
 from mixer.thrust_curve import command_to_thrust, thrust_to_command
-from so3.euler import matrix_from_euler_zyx
+from geopid.so3.euler import matrix_from_euler_zyx
 
 from sim_bridge.plant.disturbance import DisturbanceLike, SinusoidDisturbance
 from sim_bridge.plant.rotation import INTEGRATORS, RotationIntegrator, make_rotation_integrator

@@ -1,6 +1,6 @@
 """The vehicle state: an immutable value passed into and returned by the plant step.
 
-Frames and units (DESIGN.md section 2): world NED, body FRD, ``R`` maps body
+Frames and units (ARCHITECTURE.md section 2): world NED, body FRD, ``R`` maps body
 vectors to world vectors, SI units.
 """
 

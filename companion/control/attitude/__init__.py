@@ -5,7 +5,7 @@
   geometric PD.
 * :class:`EulerPID`: the classic ZYX Euler-angle PID baseline, with
   (``"euler_pid"``) or without (``"euler_pid_unwrapped"``) wrapping of the yaw error.
-* :class:`Px4CascadeAttitude`: adapter over ``px4_control.cascade.Px4Cascade``
+* :class:`Px4CascadeAttitude`: adapter over ``geopid.px4.cascade.Px4Cascade``
   (PX4's quaternion attitude P and body-rate PID).
 * :mod:`~companion.control.attitude.lyapunov`: the paper's ``V`` and ``dV/dt``,
   the term its proof drops, the disturbance term.

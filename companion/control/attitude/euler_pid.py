@@ -65,7 +65,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from companion.control.attitude.base import AttitudeDiagnostics, as_rotation, as_vector3, attitude_error, inertia_of
-from so3 import wrap_angle as _wrap
+from geopid.so3 import wrap_angle as _wrap
 
 Array = NDArray[np.float64]
 

@@ -2,12 +2,12 @@ r"""The geometric PID-type attitude law of Eslamiat, Wang & Sanyal on SO(3), and
 
 Paper: H. Eslamiat, N. Wang, A. K. Sanyal, "Geometric PID-type attitude tracking
 control on SO(3)". Equation numbers are the ones the paper's LaTeX source
-(``/work/shared/paper``) produces, with its ``\label`` in brackets where useful:
+produces, with its ``\label`` in brackets where useful:
 (1)-(2) dynamics, (3) ``Q``, (4) ``dQ/dt`` and ``omega``, (5) ``J dOmega/dt`` in
 error terms, (6) ``S_K`` (Lemma 1), (7) [jayom] the integrator, (8) [eq:tauthm]
 = (17) [eq:tau] the torque, (9)-(10) ``V``, (12) ``J domega/dt``, (15)
 ``dV-bar/dt``, (19)-(20) the claimed ``dV/dt``, (21) the disturbed dynamics,
-(22) Theorem 2's set, (23) its ``dV/dt``. docs/DESIGN.md numbers some of these
+(22) Theorem 2's set, (23) its ``dV/dt``. docs/ARCHITECTURE.md section 3 numbers some of these
 differently: its (10) is our (7), its (11)/(18) our (8)/(17), its (12)-(13)
 our (9)-(10), its (15)/(20) our (19)/(20) (see docs/design_notes.md).
 
@@ -152,7 +152,7 @@ def validate_attitude_gains(
     Raises:
         ValueError: (``scenario.ScenarioError``) naming the gain and the paper's condition.
     """
-    from scenario.config import ScenarioError, validate_attitude_gains_table
+    from geopid.scenario.config import ScenarioError, validate_attitude_gains_table
 
     def plain(x: Any) -> Any:
         # The schema takes Python numbers and lists (TOML types); numpy scalars

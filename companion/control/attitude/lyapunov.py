@@ -2,7 +2,7 @@ r"""The paper's Lyapunov function and its time derivative: as published, as corr
 
 Paper (Eslamiat, Wang, Sanyal), Theorem 1 proof and Theorem 2; equation numbers
 as the paper's LaTeX source numbers them (see ``geometric_pid`` for the mapping
-to docs/DESIGN.md's numbers). Notation and
+to docs/ARCHITECTURE.md section 3's numbers). Notation and
 frames as :mod:`companion.control.attitude.geometric_pid`: ``Q = R_d^T R`` (3),
 ``omega = Omega - Q^T Omega_d`` (4) (rad/s, body), ``F_I`` (rad/s, body),
 ``J`` (kg m^2), torques (N m). ``V`` is in J (N m).

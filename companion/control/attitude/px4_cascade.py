@@ -1,7 +1,7 @@
-"""Adapter: PX4's attitude cascade (``px4_control.cascade.Px4Cascade``) behind the attitude interface.
+"""Adapter: PX4's attitude cascade (``geopid.px4.cascade.Px4Cascade``) behind the attitude interface.
 
 Not a reimplementation: the law is the PX4 engineer's
-:class:`px4_control.cascade.Px4Cascade` (quaternion attitude P with yaw weight,
+:class:`geopid.px4.cascade.Px4Cascade` (quaternion attitude P with yaw weight,
 PX4 ``mc_att_control``, then the body-rate PID with allocator anti-windup, PX4
 ``mc_rate_control``, PX4 default gains, normalized torque scaled to N m for the
 airframe). It already has ``update(R, omega, ref, dt, saturated) -> torque``;
@@ -27,7 +27,7 @@ Array = NDArray[np.float64]
 
 
 class Px4CascadeAttitude:
-    """PX4 cascade attitude law (``px4_control.cascade.Px4Cascade``) for ``airframe``.
+    """PX4 cascade attitude law (``geopid.px4.cascade.Px4Cascade``) for ``airframe``.
 
     Args:
         airframe: a ``mixer.Airframe`` (the torque scale comes from its geometry).
@@ -45,7 +45,7 @@ class Px4CascadeAttitude:
 
     def __init__(self, airframe: Any, name: str = "px4_cascade", **kwargs: Any) -> None:
         from mixer.airframe import Airframe
-        from px4_control.cascade import Px4Cascade
+        from geopid.px4.cascade import Px4Cascade
 
         if not isinstance(airframe, Airframe):
             raise ValueError(

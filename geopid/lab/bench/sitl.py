@@ -1,0 +1,707 @@
+"""Figures 4-7: the vehicle (``sim-bridge``) and the companion as two processes over UDP.
+
+Every flight here is the brief's pair of commands, on a free SITL instance
+(searched from :data:`FIRST_INSTANCE` up, so the bench does not take the low
+instances that tests and other users start on)::
+
+    sim-bridge --instance N [--lockstep] --scenario paper-helix --physics-rate 250
+    companion fly [--lockstep] --mode motors --url udpin://127.0.0.1:1454N --rate 250 \\
+        --duration D --report R.json [--rerun save X.rrd]
+
+paper-helix at 250 Hz control: the vehicle's physics at 250 Hz (one physics
+step per lockstep tick), the companion's control rate 250 Hz. A companion
+flight is the whole mission sequence (connect, take off, settle, ``D`` s of
+mission, land), so the simulated time of a run is longer than ``D``.
+
+Sources of the numbers: the companion's ``--report`` JSON (its ``timing``
+record: ticks, loop rate, jitter, missed deadlines, step times, loop wall time)
+and psutil samples of both processes (RSS, CPU time) every
+:data:`SAMPLE_PERIOD` s.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from geopid.lab.bench.core import Row, log, skipped_row
+from geopid.lab.bench.names import LOCKSTEP_PAIRS, expected_names
+
+FIRST_INSTANCE = 200
+SAMPLE_PERIOD = 0.25  # s between psutil samples
+RATE_HZ = 250.0
+VEHICLE_ARGS = ("--scenario", "paper-helix", "--physics-rate", "250")
+# ``scripts/bench.py --vehicle-baseline DIR``: a directory holding another ``sim_bridge`` package
+# (a copy from before a change). Figure 4 then flies it and this checkout's vehicle in turn.
+VEHICLE_BASELINE: Path | None = None
+# ``scripts/bench.py --companion-baseline DIR``: the same for another ``companion`` package (a copy of
+# the tree from before a change); figure 4 then flies it and this checkout's companion in turn.
+COMPANION_BASELINE: Path | None = None
+BASELINE_PAIRS_QUICK = 2
+BASELINE_PAIRS_FULL = 3
+
+
+def _bin(name: str) -> list[str]:
+    beside = Path(sys.executable).parent / name
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return [str(beside)]
+    found = shutil.which(name)
+    if found:
+        return [found]
+    module = {"companion": "companion.cli", "sim-bridge": "sim_bridge.cli"}[name]
+    return [sys.executable, "-m", module]
+
+
+# ---------------------------------------------------------------------- sampling
+
+
+@dataclass
+class Samples:
+    """psutil samples of one process: wall time (s, monotonic), RSS (bytes), CPU time (s)."""
+
+    t: list[float] = field(default_factory=list)
+    rss: list[int] = field(default_factory=list)
+    cpu: list[float] = field(default_factory=list)
+
+    def cpu_percent(self) -> float:
+        if len(self.t) < 2 or self.t[-1] <= self.t[0]:
+            return math.nan
+        return 100.0 * (self.cpu[-1] - self.cpu[0]) / (self.t[-1] - self.t[0])
+
+
+class Sampler:
+    """A thread that samples RSS and CPU time of some PIDs every ``period`` s."""
+
+    def __init__(self, pids: dict[str, int], period: float = SAMPLE_PERIOD) -> None:
+        import psutil
+
+        self.period = period
+        self.procs = {}
+        for name, pid in pids.items():
+            try:
+                self.procs[name] = psutil.Process(pid)
+            except psutil.Error:
+                pass
+        self.samples = {name: Samples() for name in pids}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self) -> "Sampler":
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        import psutil
+
+        while not self._stop.is_set():
+            now = time.monotonic()
+            for name, p in list(self.procs.items()):
+                try:
+                    with p.oneshot():
+                        ct = p.cpu_times()
+                        rss = p.memory_info().rss
+                except psutil.Error:
+                    self.procs.pop(name, None)
+                    continue
+                if rss == 0:  # exited, not yet reaped
+                    continue
+                s = self.samples[name]
+                s.t.append(now)
+                s.rss.append(rss)
+                s.cpu.append(ct.user + ct.system)
+            self._stop.wait(self.period)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+
+# ---------------------------------------------------------------------- one pair
+
+
+_taken: set[int] = set()
+
+
+def _free_instance() -> int:
+    from companion.sitl import instance_free
+
+    for i in range(FIRST_INSTANCE, 250):
+        if i not in _taken and instance_free(i):
+            _taken.add(i)
+            return i
+    raise RuntimeError(f"no free SITL instance in {FIRST_INSTANCE}..249")
+
+
+@dataclass
+class PairResult:
+    ok: bool
+    error: str
+    report: dict[str, Any]
+    samples: dict[str, Samples]
+    wall_s: float  # companion process, start to exit
+    instance: int
+
+    @property
+    def has_timing(self) -> bool:
+        """The companion wrote its loop timing (also for a flight that failed part-way)."""
+        return bool(self.timing.get("ticks"))
+
+    @property
+    def timing(self) -> dict[str, Any]:
+        return self.report.get("timing") or {}
+
+    @property
+    def sim_s(self) -> float:
+        """Simulated seconds the companion's loop ran (ticks / rate)."""
+        return float(self.timing.get("ticks", 0)) / RATE_HZ
+
+    @property
+    def rtf(self) -> float:
+        w = float(self.timing.get("wall_s") or math.nan)
+        return self.sim_s / w if w > 0 else math.nan
+
+    @property
+    def missed_frac(self) -> float:
+        ticks = self.timing.get("ticks") or 0
+        return 100.0 * float(self.report.get("missed_deadlines") or 0) / ticks if ticks else math.nan
+
+
+class Pair:
+    """One vehicle and one companion (started by :meth:`start`, reaped by :meth:`finish`)."""
+
+    def __init__(self, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
+                 companion_set: tuple[str, ...] = (), timeout: float = 600.0,
+                 companion_args: tuple[str, ...] = (), vehicle_env: dict[str, str] | None = None,
+                 companion_env: dict[str, str] | None = None) -> None:
+        self.workdir = workdir
+        self.vehicle_env = vehicle_env
+        self.companion_env = companion_env
+        self.companion_args = companion_args
+        self.lockstep = lockstep
+        self.duration = duration
+        self.rerun = rerun
+        self.companion_set = companion_set
+        self.timeout = timeout
+        self.instance = _free_instance()
+        self.report_path = workdir / f"companion-{self.instance}.json"
+        self.vehicle: Any = None
+        self.companion: subprocess.Popen[bytes] | None = None
+        self.sampler: Sampler | None = None
+        self._t0 = 0.0
+        self._log: Any = None
+
+    def start(self) -> "Pair":
+        from companion.sitl import VehicleProcess
+
+        tag = f"{self.instance}"
+        self.vehicle = VehicleProcess(self.instance, lockstep=self.lockstep, extra_args=list(VEHICLE_ARGS),
+                                      log_path=self.workdir / f"sim-bridge-{tag}.log", env=self.vehicle_env)
+        self.vehicle.start()
+        self.vehicle.wait_ready(20.0)
+        cmd = _bin("companion") + ["fly", "--mode", "motors", "--url", f"udpin://127.0.0.1:{14540 + self.instance}",
+                                   "--rate", f"{RATE_HZ:g}", "--report", str(self.report_path), "--quiet"]
+        if self.lockstep:
+            cmd.append("--lockstep")
+        if self.duration is not None:
+            cmd += ["--duration", f"{self.duration:g}"]
+        for s in self.companion_set:
+            cmd += ["--set", s]
+        cmd += list(self.companion_args)
+        cmd += ["--rerun", "save", str(self.workdir / f"companion-{tag}.rrd")] if self.rerun else ["--rerun", "off"]
+        self._log = open(self.workdir / f"companion-{tag}.log", "wb")
+        self._t0 = time.monotonic()
+        env = None if self.companion_env is None else {**os.environ, **self.companion_env}
+        self.companion = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
+                                          env=env)
+        self.sampler = Sampler({"companion": self.companion.pid, "vehicle": self.vehicle.proc.pid}).start()
+        return self
+
+    def finish(self) -> PairResult:
+        assert self.companion is not None and self.sampler is not None
+        error = ""
+        try:
+            self.companion.wait(timeout=self.timeout)
+        except subprocess.TimeoutExpired:
+            error = f"companion did not finish within {self.timeout:g} s"
+            self.companion.terminate()
+            try:
+                self.companion.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self.companion.kill()
+                self.companion.wait()
+        wall = time.monotonic() - self._t0
+        self.sampler.stop()
+        self.vehicle.stop()
+        self._log.close()
+        report: dict[str, Any] = {}
+        if self.report_path.exists():
+            try:
+                report = json.loads(self.report_path.read_text())
+            except ValueError as exc:
+                error = error or f"unreadable report: {exc}"
+        if not report and not error:
+            tail = (self.workdir / f"companion-{self.instance}.log").read_text(errors="replace").splitlines()[-5:]
+            error = f"companion exited {self.companion.returncode} without a report: {' | '.join(tail)}"
+        if report and not report.get("ok", False) and not error:
+            error = f"flight failed: {report.get('error') or report.get('exit_code')}"
+        for rrd in self.workdir.glob(f"companion-{self.instance}.rrd"):
+            rrd.unlink()
+        _taken.discard(self.instance)
+        return PairResult(not error, error, report, self.sampler.samples, wall, self.instance)
+
+
+PORT_CLASH = "already in use"
+PORT_RETRIES = 3
+
+
+def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
+              companion_set: tuple[str, ...] = (), timeout: float = 600.0,
+              companion_args: tuple[str, ...] = (),
+              vehicle_env: dict[str, str] | None = None,
+              companion_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
+    """``n`` pairs at once; results and the wall time from the first start to the last exit.
+
+    PX4's port plan overlaps for instances 40 apart (``14540+i == 14580+(i-40)``),
+    so another user's vehicle can take our companion's port between the check
+    and the bind: such a run is repeated on fresh instances (up to
+    :data:`PORT_RETRIES` times).
+    """
+    for attempt in range(PORT_RETRIES + 1):
+        results, wall = _fly_pairs_once(n, workdir, lockstep, duration, rerun, companion_set, timeout, companion_args,
+                                        vehicle_env, companion_env)
+        if attempt == PORT_RETRIES or not any(PORT_CLASH in r.error for r in results):
+            return results, wall
+        log(f"    port clash with another process ({[r.error for r in results if PORT_CLASH in r.error][0][-90:]}); "
+            "retrying on other instances")
+    raise AssertionError("unreachable")
+
+
+def _fly_pairs_once(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool,
+                    companion_set: tuple[str, ...], timeout: float, companion_args: tuple[str, ...],
+                    vehicle_env: dict[str, str] | None = None,
+                    companion_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
+    pairs: list[Pair] = []
+    t0 = time.monotonic()
+    try:
+        for _ in range(n):
+            pair = Pair(workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env,
+                        companion_env)
+            pairs.append(pair)
+            pair.start()
+        results = [p.finish() for p in pairs]
+    except BaseException as exc:
+        for p in pairs:
+            try:
+                if p.companion is not None and p.companion.poll() is None:
+                    p.companion.kill()
+                    p.companion.wait()
+                if p.vehicle is not None:
+                    p.vehicle.stop()
+                if p.sampler is not None:
+                    p.sampler.stop()
+            except Exception:
+                pass
+            _taken.discard(p.instance)
+        if not isinstance(exc, RuntimeError):  # a vehicle that did not start: report it as a failed run
+            raise
+        empty = {"companion": Samples(), "vehicle": Samples()}
+        return [PairResult(False, f"vehicle did not start: {exc}", {}, empty, 0.0, -1) for _ in range(n)], 0.0
+    return results, time.monotonic() - t0
+
+
+# ---------------------------------------------------------------------- sections
+
+
+def _skipped(section: int, why: str) -> list[Row]:
+    return [skipped_row(name, unit, why, section) for name, unit in expected_names(section)]
+
+
+def sitl_available() -> str | None:
+    """None when both CLIs can start; else the reason."""
+    for name in ("sim-bridge", "companion"):
+        try:
+            r = subprocess.run(_bin(name) + ["--help"], capture_output=True, timeout=60)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            return f"{name} --help failed: {exc}"
+        if r.returncode != 0:
+            tail = (r.stderr or r.stdout).decode(errors="replace").strip().splitlines()[-1:]
+            return f"{name} --help exited {r.returncode}: {' '.join(tail)}"
+    try:
+        import psutil  # noqa: F401
+    except ImportError:
+        return "psutil not installed (pip install .[bench])"
+    return None
+
+
+def section_rows(section: int, quick: bool) -> list[Row]:
+    why = sitl_available()
+    if why:
+        return _skipped(section, f"SITL not available: {why}")
+    workdir = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
+    try:
+        return {4: lockstep_rows, 5: realtime_rows, 6: memory_rows, 7: scale_rows}[section](quick, workdir)
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+_PINGPONG = r"""
+import os, select, socket, sys, time
+n = int(sys.argv[1])
+a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); a.bind(("127.0.0.1", 0))
+b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); b.bind(("127.0.0.1", 0))
+pa, pb = a.getsockname(), b.getsockname()
+pid = os.fork()
+if pid == 0:
+    for _ in range(n):
+        select.select([b], [], [], 2.0)
+        d, _addr = b.recvfrom(2048)
+        b.sendto(d, pa)
+    os._exit(0)
+msg = bytes(70)  # about an ODOMETRY's size
+t0 = time.perf_counter()
+for _ in range(n):
+    a.sendto(msg, pb)
+    select.select([a], [], [], 2.0)
+    a.recvfrom(2048)
+print(n / (time.perf_counter() - t0))
+os.waitpid(pid, 0)
+"""
+
+
+def udp_pingpong(n: int, repeats: int) -> list[float]:
+    """Round trips per second of one UDP datagram between two processes on loopback (the lockstep floor)."""
+    out = []
+    for _ in range(repeats):
+        r = subprocess.run([sys.executable, "-c", _PINGPONG, str(n)], capture_output=True, text=True, timeout=120)
+        out.append(float(r.stdout.strip()))
+    return out
+
+
+def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
+    """Figure 4: paper-helix, 30 s mission (quick: 3 s) in lockstep; wall time and real-time factor."""
+    from geopid.lab.bench.core import median, spread
+
+    mission = 3.0 if quick else 30.0
+    pp = udp_pingpong(2000 if quick else 20000, 3)
+    pp_row = Row("sitl.udp_pingpong", median(pp), "round trips/s", section=4, spread=spread(pp), repeats=len(pp),
+                 note="one 70-byte UDP datagram there and back between two bare Python processes on loopback: "
+                      "the floor of any lockstep exchange on this machine")
+    (res,), _wall = fly_pairs(1, workdir, lockstep=True, duration=mission)
+    if not res.ok:
+        return [pp_row] + [r for r in _skipped(4, f"lockstep flight failed: {res.error}") if r.name != pp_row.name]
+    vs_row = _vs_baseline_row(quick, workdir, mission, res)
+    vs_companion_row = _vs_baseline_row(quick, workdir, mission, res, side="companion")
+    t = res.timing
+    rtf = res.rtf
+    ticks = float(t.get("ticks") or 0)
+    cpu_c = res.samples["companion"]
+    cpu_v = res.samples["vehicle"]
+    per_tick = {
+        who: 1e3 * (s.cpu[-1] - s.cpu[0]) / ticks if ticks and len(s.t) > 1 else math.nan
+        for who, s in (("companion", cpu_c), ("vehicle", cpu_v))
+    }
+    note = (f"{t.get('ticks')} ticks = {res.sim_s:.1f} s simulated (mission {mission:g} s + take-off/settle/land) "
+            f"in {t.get('wall_s', math.nan):.1f} s of loop wall time")
+    return [
+        Row("sitl.lockstep.rtf", rtf, "x real time", baseline="real time (1x)", baseline_value=1.0, ratio=rtf,
+            target="value >= 10", met=rtf >= 10.0, section=4, note=note, repeats=1),
+        Row("sitl.lockstep.wall_30s", 30.0 / rtf, "s", baseline="30 s of flight in real time", baseline_value=30.0,
+            ratio=(30.0 / rtf) / 30.0, target="value <= 3", met=30.0 / rtf <= 3.0, section=4, repeats=1,
+            note="wall time for 30 s of simulated flight at the measured real-time factor"),
+        Row("sitl.lockstep.command_wall", res.wall_s, "s", section=4, repeats=1,
+            note=f"whole companion command, start to exit (connect, {res.sim_s:.1f} s simulated, summary)"),
+        Row("sitl.lockstep.ticks_per_s", t.get("wall_ticks_per_s"), "ticks/s", section=4, repeats=1,
+            note=f"control ticks per wall second; companion step p50 {t.get('step_p50_ms', math.nan):.3f} ms, "
+                 f"p99 {t.get('step_p99_ms', math.nan):.3f} ms; CPU companion "
+                 f"{res.samples['companion'].cpu_percent():.0f} %, vehicle {res.samples['vehicle'].cpu_percent():.0f} %"),
+        Row("sitl.lockstep.cpu_per_tick_companion", per_tick["companion"], "ms", section=4, repeats=1,
+            note="companion CPU time (psutil, whole process life incl. start-up) per control tick"),
+        Row("sitl.lockstep.cpu_per_tick_vehicle", per_tick["vehicle"], "ms", section=4, repeats=1,
+            note="vehicle CPU time (psutil, from the companion's start) per control tick"),
+        pp_row,
+        vs_row,
+        vs_companion_row,
+    ]
+
+
+def _cpu_per_tick_ms(res: PairResult, who: str) -> float:
+    s = res.samples[who]
+    ticks = float(res.timing.get("ticks") or 0)
+    return 1e3 * (s.cpu[-1] - s.cpu[0]) / ticks if ticks and len(s.t) > 1 else math.nan
+
+
+def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResult, side: str = "vehicle") -> Row:
+    """``sitl.lockstep.rtf_vs_baseline`` (``side="vehicle"``: this checkout's vehicle against
+    ``VEHICLE_BASELINE``, same companion) or ``sitl.lockstep.rtf_vs_companion_baseline``
+    (``side="companion"``: this companion against ``COMPANION_BASELINE``, same vehicle), flown in
+    turn (order alternated); the ratio is the median of the per-pair ratios."""
+    from geopid.lab.bench.core import median, spread
+
+    if side == "vehicle":
+        name, baseline, package, option = "sitl.lockstep.rtf_vs_baseline", VEHICLE_BASELINE, "sim_bridge", "--vehicle-baseline"
+    else:
+        name, baseline, package, option = ("sitl.lockstep.rtf_vs_companion_baseline", COMPANION_BASELINE, "companion",
+                                           "--companion-baseline")  # fmt: skip
+    unit = "ratio"
+    if baseline is None:
+        return skipped_row(name, unit, f"no {option} DIR given", 4)
+    if not (baseline / package / "__init__.py").is_file():
+        return skipped_row(name, unit, f"{baseline} holds no {package} package", 4)
+    env = {"PYTHONPATH": str(baseline) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    ours: list[PairResult] = [first]
+    base: list[PairResult] = []
+    for k in range(BASELINE_PAIRS_QUICK if quick else BASELINE_PAIRS_FULL):
+        for which in (("ours", "base") if k % 2 == 0 else ("base", "ours")):  # ours[0] is `first`
+            if which == "ours" and len(ours) > k:
+                continue
+            b_env = env if which == "base" else None
+            (r,), _w = fly_pairs(1, workdir, lockstep=True, duration=mission,
+                                 vehicle_env=b_env if side == "vehicle" else None,
+                                 companion_env=b_env if side == "companion" else None)  # fmt: skip
+            if not r.ok:
+                return skipped_row(name, unit, f"{which} lockstep flight failed: {r.error}", 4)
+            (base if which == "base" else ours).append(r)
+    ratios = [o.rtf / b.rtf for o, b in zip(ours, base)]
+    cpu = {who: ([_cpu_per_tick_ms(r, who) for r in ours], [_cpu_per_tick_ms(r, who) for r in base])
+           for who in ("companion", "vehicle")}
+    c_o, c_b = cpu[side]
+    o_o, o_b = cpu["vehicle" if side == "companion" else "companion"]
+    other = "vehicle" if side == "companion" else "companion"
+    return Row(name, median(ratios), unit, baseline=f"{side} from {baseline}",
+               baseline_value=median([b.rtf for b in base]), ratio=median(ratios), section=4, spread=spread(ratios),
+               repeats=len(ratios),
+               note=(f"real-time factor of this {side} / the baseline's, {len(ratios)} pairs flown in turn: ours "
+                     f"{', '.join(f'{r.rtf:.2f}' for r in ours)} x, baseline {', '.join(f'{r.rtf:.2f}' for r in base)} x; "
+                     f"{side} CPU per tick ours {median(c_o):.3f} ms, baseline {median(c_b):.3f} ms; "
+                     f"{other} CPU per tick with ours {median(o_o):.3f} ms, with the baseline {median(o_b):.3f} ms"),
+               extra={"rtf_ours": [r.rtf for r in ours], "rtf_baseline": [r.rtf for r in base],
+                      f"{side}_cpu_ms_per_tick_ours": c_o, f"{side}_cpu_ms_per_tick_baseline": c_b,
+                      f"{other}_cpu_ms_per_tick_ours": o_o, f"{other}_cpu_ms_per_tick_baseline": o_b})
+
+
+_BARE_LOOP = r"""
+import json, sys, time
+period, spin, dur, work = 1.0 / 250.0, 2e-4, float(sys.argv[1]), float(sys.argv[2])
+perf = time.perf_counter
+n = int(dur / period)
+late = []
+missed = 0
+nxt = perf() + period
+for _ in range(n):
+    rem = nxt - perf()
+    if rem > spin:
+        time.sleep(rem - spin)
+    while perf() < nxt:
+        pass
+    w = perf()
+    late.append(w - nxt)
+    e = w + work
+    while perf() < e:
+        pass
+    nxt += period
+    end = perf()
+    if end > nxt:
+        missed += 1
+        behind = int((end - nxt) // period)
+        if behind:
+            missed += behind
+            nxt += behind * period
+late.sort()
+print(json.dumps({"ticks": n, "missed": missed, "p99_ms": 1e3 * late[int(0.99 * (n - 1))], "max_ms": 1e3 * late[-1]}))
+"""
+
+
+def bare_loop(duration: float, work_s: float = 3.5e-4) -> dict[str, float]:
+    """The companion's real-time schedule (``companion.loop.run_realtime``: sleep, then spin the last
+    0.2 ms) with ``work_s`` of busy work per tick and nothing else: no I/O, no threads. What this
+    machine gives any 250 Hz Python loop right now."""
+    r = subprocess.run([sys.executable, "-c", _BARE_LOOP, f"{duration:g}", f"{work_s:g}"], capture_output=True,
+                       text=True, timeout=duration + 60)
+    d = json.loads(r.stdout)
+    d["missed_frac"] = 100.0 * d["missed"] / d["ticks"]
+    return d
+
+
+# The loop timing is what figure 5 measures, not the failsafe: a stall of up to 1 s
+# (the machine is shared) must not end the flight (default --stale-timeout 0.2 s).
+RT_COMPANION_ARGS = ("--stale-timeout", "1.0")
+
+
+def realtime_rows(quick: bool, workdir: Path) -> list[Row]:
+    """Figure 5: 60 s (quick: 4 s) mission at 250 Hz in real time, rerun off then on."""
+    mission = 4.0 if quick else 60.0
+    rows: list[Row] = []
+    got: dict[str, PairResult] = {}
+    bare: dict[str, dict[str, float]] = {}
+    for mode in ("off", "on"):
+        bare[mode] = bare_loop(min(mission, 20.0))
+        log(f"    bare 250 Hz loop before the rerun-{mode} flight: missed {bare[mode]['missed_frac']:.3g} %, "
+            f"lateness p99 {bare[mode]['p99_ms']:.3g} ms")
+        (res,), _w = fly_pairs(1, workdir, lockstep=False, duration=mission, rerun=(mode == "on"),
+                               companion_args=RT_COMPANION_ARGS)
+        retried = ""
+        if not res.ok:  # a shared machine can stall a real-time flight; one more try
+            retried = f" (retried once after: {res.error})"
+            log(f"    real-time flight, rerun {mode}, failed: {res.error}; retrying once")
+            (res,), _w = fly_pairs(1, workdir, lockstep=False, duration=mission, rerun=(mode == "on"),
+                                   companion_args=RT_COMPANION_ARGS)
+        if not res.has_timing:
+            rows += [skipped_row(n, u, f"real-time flight (rerun {mode}) failed: {res.error}", 5)
+                     for n, u in expected_names(5) if n.startswith(f"rt.{mode}.")]
+            continue
+        if not res.ok:
+            flown = res.report.get("mission_flown_s")
+            retried += f"; FLIGHT FAILED ({res.error}) after {flown} s of mission: timing of the part flown"
+        got[mode] = res
+        t = res.timing
+        on = mode == "on"
+        label = f"rerun {'on (companion --rerun save FILE.rrd)' if on else 'off'}, {t.get('ticks')} ticks{retried}"
+        frac = res.missed_frac
+        rows += [
+            Row(f"rt.{mode}.jitter_p50", t.get("jitter_p50_ms"), "ms", section=5, note=label, repeats=1),
+            Row(f"rt.{mode}.jitter_p99", t.get("jitter_p99_ms"), "ms", section=5, note=label, repeats=1,
+                baseline=BARE_LABEL, baseline_value=bare[mode]["p99_ms"],
+                ratio=_ratio(t.get("jitter_p99_ms"), bare[mode]["p99_ms"]),
+                target="value < 1 ms" if on else None,
+                met=(float(t.get("jitter_p99_ms", math.inf)) < 1.0) if on else None),
+            Row(f"rt.{mode}.jitter_max", t.get("jitter_max_ms"), "ms", section=5, note=label, repeats=1),
+            Row(f"rt.{mode}.missed", res.report.get("missed_deadlines"), "ticks", section=5, note=label, repeats=1),
+            Row(f"rt.{mode}.missed_frac", frac, "%", section=5, note=label, repeats=1,
+                baseline=BARE_LABEL, baseline_value=bare[mode]["missed_frac"],
+                ratio=_ratio(frac, bare[mode]["missed_frac"]),
+                target="value < 0.1 %" if on else None, met=(frac < 0.1) if on else None),
+            Row(f"rt.{mode}.loop_hz", t.get("loop_hz"), "Hz", section=5, note=label, repeats=1),
+            Row(f"rt.{mode}.step_p50", t.get("step_p50_ms"), "ms", section=5, repeats=1,
+                note=f"{label}; time in one tick (p99 {t.get('step_p99_ms', math.nan):.3f} ms)"),
+            Row(f"rt.{mode}.cpu_companion", res.samples["companion"].cpu_percent(), "%", section=5, repeats=1,
+                note="of one core, psutil, whole run"),
+            Row(f"rt.{mode}.cpu_vehicle", res.samples["vehicle"].cpu_percent(), "%", section=5, repeats=1,
+                note="of one core, psutil, whole run"),
+        ]
+    for key, unit_key in (("step_p50", "step_p50_ms"), ("jitter_p99", "jitter_p99_ms")):
+        name = f"rt.rerun_ratio.{key}"
+        if "on" in got and "off" in got:
+            a, b = got["on"].timing.get(unit_key), got["off"].timing.get(unit_key)
+            ratio = a / b if a is not None and b else math.nan
+            rows.append(Row(name, ratio, "on/off", baseline=f"rerun off ({unit_key})", baseline_value=b, ratio=ratio,
+                            target="ratio <= 1.10", met=bool(ratio <= 1.10), section=5, repeats=1,
+                            note=f"rerun on {a:.3g} / off {b:.3g} ms"))
+        else:
+            rows.append(skipped_row(name, "on/off", "needs both real-time flights", 5))
+    from geopid.lab.bench.core import median, spread
+
+    for key, unit in (("p99_ms", "ms"), ("missed_frac", "%")):
+        vals = [b[key] for b in bare.values()]
+        rows.append(Row(f"rt.bare.{'jitter_p99' if key == 'p99_ms' else 'missed_frac'}", median(vals), unit,
+                        section=5, spread=spread(vals), repeats=len(vals),
+                        note=f"{BARE_LABEL}, {min(mission, 20.0):g} s, run just before each flight"))
+    return rows
+
+
+BARE_LABEL = "bare 250 Hz Python loop (same sleep+spin schedule, 0.35 ms busy work, no I/O)"
+
+
+def _ratio(a: Any, b: Any) -> float | None:
+    try:
+        a, b = float(a), float(b)
+    except (TypeError, ValueError):
+        return None
+    return a / b if b > 0 else None
+
+
+def _growth(s: Samples, t_start: float, t_end: float, frac0: float) -> tuple[float, float, float]:
+    """RSS (bytes) at ``frac0`` of [t_start, t_end], max RSS after it, growth (%)."""
+    if not s.t:
+        return math.nan, math.nan, math.nan
+    t_mark = t_start + frac0 * (t_end - t_start)
+    before = [r for t, r in zip(s.t, s.rss) if t <= t_mark] or s.rss[:1]
+    after = [r for t, r in zip(s.t, s.rss) if t > t_mark] or s.rss[-1:]
+    base = before[-1]
+    peak = max(after)
+    return base, peak, 100.0 * (peak - base) / base
+
+
+def memory_rows(quick: bool, workdir: Path) -> list[Row]:
+    """Figure 6: RSS of both processes over a long lockstep flight (``--set duration=600``; quick: 20 s)."""
+    duration = 20.0 if quick else 600.0
+    (res,), _w = fly_pairs(1, workdir, lockstep=True, duration=None, companion_set=(f"duration={duration:g}",),
+                           timeout=3600.0)
+    if not res.has_timing:
+        return _skipped(6, f"long lockstep flight failed: {res.error}")
+    failed = "" if res.ok else f"; the flight ended with an error after the mission ({res.error})"
+    sim = res.sim_s
+    first = min(60.0, sim / 3.0)
+    frac0 = first / sim if sim > 0 else 0.1
+    rows = []
+    for who in ("companion", "vehicle"):
+        s = res.samples[who]
+        if not s.t:
+            rows.append(skipped_row(f"mem.{who}.growth", "%", "no samples", 6))
+            rows.append(skipped_row(f"mem.{who}.rss", "MB", "no samples", 6))
+            continue
+        base, peak, growth = _growth(s, s.t[0], s.t[-1], frac0)
+        rows.append(Row(f"mem.{who}.growth", growth, "%", baseline=f"RSS after the first {first:g} s simulated",
+                        baseline_value=base / 2**20, ratio=peak / base, target="value < 5 %", met=growth < 5.0,
+                        section=6, repeats=1,
+                        note=f"{len(s.t)} samples over {s.t[-1] - s.t[0]:.0f} s wall, {sim:.0f} s simulated; "
+                             f"RSS {base / 2**20:.1f} MB at {first:g} s simulated, max after {peak / 2**20:.1f} MB{failed}"))
+        step = max(1, len(s.t) // 24)
+        series = [[round(t - s.t[0], 1), round(r / 2**20, 1)] for t, r in zip(s.t[::step], s.rss[::step])]
+        rows.append(Row(f"mem.{who}.rss", s.rss[-1] / 2**20, "MB", section=6, repeats=1,
+                        note=f"last sample; first {s.rss[0] / 2**20:.1f} MB, max {max(s.rss) / 2**20:.1f} MB",
+                        extra={"rss_mb_series": series}))
+    return rows
+
+
+def scale_rows(quick: bool, workdir: Path) -> list[Row]:
+    """Figure 7: pairs at once in real time until deadlines are missed; lockstep throughput for k pairs."""
+    rows: list[Row] = []
+    # -- real time: k = 1, 2, ... until a pair misses more than 0.1 % of its deadlines
+    mission = 3.0 if quick else 15.0
+    k_max = 2 if quick else 6
+    best = 0
+    detail = []
+    for k in range(1, k_max + 1):
+        results, _w = fly_pairs(k, workdir, lockstep=False, duration=mission, companion_args=RT_COMPANION_ARGS)
+        fracs = [r.missed_frac if r.has_timing else math.inf for r in results]
+        p99 = [float(r.timing.get("jitter_p99_ms", math.inf)) if r.has_timing else math.inf for r in results]
+        fails = [r.error for r in results if not r.ok]
+        cpu = sum(r.samples["companion"].cpu_percent() + r.samples["vehicle"].cpu_percent() for r in results)
+        detail.append(f"k={k}: worst missed {max(fracs):.3g} %, worst jitter p99 {max(p99):.3g} ms, "
+                      f"total CPU {cpu:.0f} %" + (f", {len(fails)} flight(s) failed: {fails[0]}" if fails else ""))
+        log(f"    real time, {detail[-1]}")
+        if max(fracs) < 0.1 and not fails:
+            best = k
+        else:
+            break
+    capped = best == k_max
+    rows.append(Row("scale.realtime.max_pairs", best, "pairs", section=7, repeats=1,
+                    note=("; ".join(detail) + (f" (stopped at the cap k={k_max})" if capped else "")
+                          + f"; {mission:g} s missions, criterion: every pair under 0.1 % missed deadlines")))
+    # -- lockstep: k pairs at once, total simulated seconds per wall second
+    mission = 2.0 if quick else 10.0
+    base = math.nan
+    for k in LOCKSTEP_PAIRS:
+        results, wall = fly_pairs(k, workdir, lockstep=True, duration=mission)
+        bad = [r.error for r in results if not r.ok]
+        if bad:
+            rows.append(skipped_row(f"scale.lockstep.k{k}", "sim-s/wall-s", f"lockstep with {k} pairs failed: {bad[0]}", 7))
+            continue
+        total = sum(r.rtf for r in results)
+        per = [r.rtf for r in results]
+        if k == 1:
+            base = total
+        rows.append(Row(f"scale.lockstep.k{k}", total, "sim-s/wall-s", baseline="one pair alone", baseline_value=base,
+                        ratio=total / base if base == base else None, section=7, repeats=1,
+                        note=f"{k} pairs at once; per pair {', '.join(f'{x:.2f}' for x in per)} x real time"))
+    return rows

@@ -1,0 +1,738 @@
+"""Validated scenario configuration: TOML file + ``section.key=value`` overrides.
+
+A scenario (ARCHITECTURE.md section 8) fixes the plant, the disturbance, the
+reference, the initial condition and the controller gains of one flight.
+``load_scenario("paper-helix")`` reads the bundled
+``geopid/scenario/scenarios/paper_helix.toml``; any other name resolves to
+``geopid/scenario/scenarios/<name with - replaced by _>.toml``; a path (it contains a
+path separator or ends in ``.toml``) is read as is.
+
+Every key is validated (:data:`SCHEMA`): an unknown key gets a did-you-mean
+message naming its section, a wrong type or range a message naming the key and
+the allowed values or range. The attitude gains are checked against the
+paper's conditions: ``k_D > k_I`` (Theorem 1 sets ``k_D = k_I + k_DI`` with
+``k_DI > 0``) and ``K`` distinct positive (Lemma 1). ``k_I = 0`` is allowed: it
+is the geometric PD.
+
+Units: SI, angles in rad unless the key name ends in ``_deg``; world frame NED.
+The module imports only the standard library (``scenario`` may import numpy,
+per docs/CONTRACTS.md, but needs nothing from it).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import re
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+
+class ScenarioError(ValueError):
+    """A wrong scenario file, name, override or value; the message names the key."""
+
+
+# --------------------------------------------------------------------------
+# Enumerations (allowed values of the string keys)
+# --------------------------------------------------------------------------
+
+INTEGRATORS = ("paper", "lgvi")
+ACTUATIONS = ("wrench", "motors")
+DISTURBANCE_KINDS = ("none", "sinusoid")
+REFERENCE_KINDS = ("helix", "hover", "step", "figure_eight", "spin", "waypoints")
+OMEGA_D_METHODS = ("finite_difference", "analytic")
+HEADINGS = ("tangent", "fixed")
+ATTITUDE_KINDS = ("geometric_pid", "geometric_pd", "euler_pid", "euler_pid_unwrapped", "px4_cascade")
+VARIANTS = ("paper", "corrected")
+AIRMODES = ("off", "rp", "rpy")
+
+Vec3 = tuple[float, float, float]
+
+
+# --------------------------------------------------------------------------
+# Frozen section dataclasses
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """``[plant]``: the simulated vehicle.
+
+    Attributes:
+        airframe: bundled airframe name (``mixer/airframes/<name>.toml``) or a path.
+        integrator: ``"paper"`` (explicit scheme, paper 5.1) or ``"lgvi"`` (implicit).
+        physics_dt: physics step h (s).
+        actuation: ``"wrench"`` (thrust and torque applied directly) or ``"motors"``
+            (through the allocator, the thrust curve and the motor model).
+        motor_time_constant: first-order rotor lag (s); 0 = none. Used with "motors".
+        ground: model the ground plane z = 0 (the paper's simulation has none; a
+            vehicle of the offline loop that reaches it has crashed).
+    """
+
+    airframe: str = "quad_x"
+    integrator: str = "paper"
+    physics_dt: float = 0.01
+    actuation: str = "wrench"
+    motor_time_constant: float = 0.0
+    ground: bool = True
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """``[disturbance]``: body torque ``D(t) = constant + amplitude * sin(omega t + phase)``.
+
+    Elementwise, N m, body FRD (ARCHITECTURE.md section 8). ``kind = "none"``: ``D = 0``.
+    ``omega`` in rad/s, ``phase`` in rad.
+    """
+
+    kind: str = "none"
+    constant: Vec3 = (0.0, 0.0, 0.0)
+    amplitude: Vec3 = (0.0, 0.0, 0.0)
+    omega: float = 0.0
+    phase: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """``[reference]``: the desired trajectory (world NED, m; yaw rad).
+
+    Keys by kind (other keys are accepted and ignored, so that an override of
+    ``reference.kind`` alone works):
+
+    * ``helix``: ``radius``, ``period``, ``climb_rate`` (m/s up), ``z0``;
+      ``b_d = (r cos wt, r sin wt, z0 - climb_rate t)``; heading ``tangent``
+      (``psi_d = wt + pi/2``, ARCHITECTURE.md section 8) or ``fixed`` (``yaw``).
+    * ``hover``: ``position``, ``yaw``.
+    * ``step``: from ``position``/``yaw`` to ``position + step``/``yaw + yaw_step``
+      at ``step_time``, a smooth 9th-order blend over ``step_duration``.
+    * ``figure_eight``: lemniscate of Gerono about ``position``: ``x = r sin wt``,
+      ``y = (r/2) sin 2wt``, ``period``; heading ``tangent`` or ``fixed``.
+    * ``spin``: hover at ``position`` with ``psi_d = yaw + spin_rate t``.
+    * ``waypoints``: rest-to-rest smooth segments through ``waypoints``
+      (``[x, y, z]`` or ``[x, y, z, yaw]``) at mean ``speed``, ``hold_time`` at each.
+
+    ``omega_d``: how the attitude reference gets ``Omega_d``, ``dOmega_d``:
+    ``"finite_difference"`` (paper 5.1) or ``"analytic"`` (differential flatness).
+    """
+
+    kind: str = "helix"
+    omega_d: str = "finite_difference"
+    radius: float = 1.0
+    period: float = 10.0
+    climb_rate: float = 0.2
+    z0: float = -2.0
+    heading: str = "tangent"
+    position: Vec3 = (0.0, 0.0, -2.0)
+    yaw: float = 0.0
+    step: Vec3 = (1.0, 0.0, 0.0)
+    yaw_step: float = 0.0
+    step_time: float = 1.0
+    step_duration: float = 1.0
+    spin_rate: float = 1.0
+    waypoints: tuple[tuple[float, ...], ...] = ()
+    speed: float = 1.0
+    hold_time: float = 0.0
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """``[initial]``: the initial state relative to the reference at t = 0.
+
+    Attributes:
+        offset: position minus ``b_d(0)`` (m, NED).
+        velocity: initial velocity (m/s, NED).
+        yaw_offset: initial yaw minus ``psi_d(0)`` (rad).
+        attitude_offset: extra rotation ``exp(attitude_offset^)`` applied on the
+            body side after the heading (rad, rotation vector, FRD).
+        omega: initial body rate (rad/s, FRD).
+        position_std: std of a random position offset added (m), drawn from the seed.
+        attitude_std_deg: std of a random attitude offset (deg, per axis of a rotation vector).
+    """
+
+    offset: Vec3 = (0.0, 0.0, 0.0)
+    velocity: Vec3 = (0.0, 0.0, 0.0)
+    yaw_offset: float = 0.0
+    attitude_offset: Vec3 = (0.0, 0.0, 0.0)
+    omega: Vec3 = (0.0, 0.0, 0.0)
+    position_std: float = 0.0
+    attitude_std_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """``[noise]``: white measurement noise on the state the controller sees (std, SI)."""
+
+    position_std: float = 0.0
+    velocity_std: float = 0.0
+    attitude_std_deg: float = 0.0
+    omega_std: float = 0.0
+
+
+@dataclass(frozen=True)
+class AttitudeGains:
+    """``[control.attitude_gains]``: paper eq. (10)-(11).
+
+    ``K = diag(k1, k2, k3)`` distinct positive (Lemma 1); ``k_P > 0``; ``k_I >= 0``;
+    ``k_D = k_I + k_DI`` with ``k_DI > 0`` (Theorem 1).
+    """
+
+    K: Vec3 = (0.9, 1.0, 1.1)
+    k_P: float = 8.0
+    k_D: float = 2.5
+    k_I: float = 0.5
+
+    @property
+    def k_DI(self) -> float:
+        """``k_D - k_I`` (Theorem 1), > 0."""
+        return self.k_D - self.k_I
+
+
+@dataclass(frozen=True)
+class PositionGains:
+    """``[control.position_gains]``: the position loop (paper eq. from Sasi2018).
+
+    Attributes:
+        P: position gain (N/m), per NED axis (a scalar in the file means P I).
+        L_v: velocity gain (N s/m), per NED axis.
+        max_tilt_deg: largest angle between the desired thrust axis and vertical (deg).
+        min_thrust, max_thrust: collective thrust limits (N).
+    """
+
+    P: Vec3 = (17.0, 17.0, 17.0)
+    L_v: Vec3 = (14.0, 14.0, 14.0)
+    max_tilt_deg: float = 60.0
+    min_thrust: float = 0.0
+    max_thrust: float = 100.0
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """``[control]``: the companion's controllers.
+
+    Attributes:
+        rate: control rate (Hz); its period must be a whole number of physics steps.
+        attitude: attitude law, one of :data:`ATTITUDE_KINDS`.
+        variant: geometric PID variant, ``"paper"`` (eq. 10-11 as published) or ``"corrected"``.
+        airmode: allocator airmode with ``actuation = "motors"`` (``"off"``, PX4's
+            default ``MC_AIRMODE = 0``, ``"rp"``, ``"rpy"``).
+    """
+
+    rate: float = 100.0
+    attitude: str = "geometric_pid"
+    variant: str = "corrected"
+    airmode: str = "off"
+    attitude_gains: AttitudeGains = field(default_factory=AttitudeGains)
+    position_gains: PositionGains = field(default_factory=PositionGains)
+
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return 1.0 / self.rate
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``raw`` is the merged dict (file, overrides, defaults filled in)."""
+
+    name: str
+    description: str
+    duration: float
+    metrics_window: float
+    seed: int
+    plant: PlantConfig
+    disturbance: DisturbanceConfig
+    reference: ReferenceConfig
+    initial: InitialConfig
+    noise: NoiseConfig
+    control: ControlConfig
+    raw: dict[str, Any] = field(compare=False, repr=False)
+    source: str = field(default="<memory>", compare=False)
+    overrides: tuple[str, ...] = field(default=(), compare=False)
+
+    @property
+    def control_steps(self) -> int:
+        """Physics steps per control tick (>= 1)."""
+        return int(round(1.0 / (self.control.rate * self.plant.physics_dt)))
+
+    @property
+    def n_steps(self) -> int:
+        """Physics steps in ``duration``."""
+        return int(round(self.duration / self.plant.physics_dt))
+
+
+# --------------------------------------------------------------------------
+# Value checkers: each takes (value, key) and returns the clean value or raises
+# --------------------------------------------------------------------------
+
+Checker = Callable[[Any, str], Any]
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _num(lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+         hi_open: bool = False, unit: str = "") -> Checker:
+    """A finite number in the given range."""
+
+    def rng() -> str:
+        if lo is None and hi is None:
+            return "any finite number"
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        return f"{left}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{right}"
+
+    def check(v: Any, key: str) -> float:
+        u = f" {unit}" if unit else ""
+        if not _is_number(v):
+            raise ScenarioError(f"{key}: expected a number in {rng()}{u}, got {v!r}")
+        x = float(v)
+        bad = not math.isfinite(x)
+        if lo is not None:
+            bad |= x <= lo if lo_open else x < lo
+        if hi is not None:
+            bad |= x >= hi if hi_open else x > hi
+        if bad:
+            raise ScenarioError(f"{key}: {v!r} is out of range; allowed {rng()}{u}")
+        return x
+
+    return check
+
+
+def _int(lo: int | None = None) -> Checker:
+    def check(v: Any, key: str) -> int:
+        if not isinstance(v, int) or isinstance(v, bool) or (lo is not None and v < lo):
+            raise ScenarioError(f"{key}: expected an integer >= {lo}, got {v!r}")
+        return int(v)
+
+    return check
+
+
+def _bool() -> Checker:
+    def check(v: Any, key: str) -> bool:
+        if not isinstance(v, bool):
+            raise ScenarioError(f"{key}: expected true or false, got {v!r}")
+        return v
+
+    return check
+
+
+def _str() -> Checker:
+    def check(v: Any, key: str) -> str:
+        if not isinstance(v, str):
+            raise ScenarioError(f"{key}: expected a string, got {v!r}")
+        return v
+
+    return check
+
+
+def _enum(allowed: Sequence[str]) -> Checker:
+    def check(v: Any, key: str) -> str:
+        if not isinstance(v, str) or v not in allowed:
+            hint = ""
+            if isinstance(v, str):
+                close = difflib.get_close_matches(v, allowed, n=1)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ScenarioError(f"{key}: {v!r} is not allowed{hint}; allowed values: {', '.join(map(repr, allowed))}")
+        return v
+
+    return check
+
+
+def _vec3(lo: float | None = None, lo_open: bool = False, unit: str = "",
+          scalar_ok: bool = False) -> Checker:
+    """A list of 3 finite numbers (or a scalar, broadcast, if ``scalar_ok``)."""
+    elem = _num(lo=lo, lo_open=lo_open, unit=unit)
+
+    def check(v: Any, key: str) -> Vec3:
+        if scalar_ok and _is_number(v):
+            x = elem(v, key)
+            return (x, x, x)
+        what = "a number or a list of 3 numbers" if scalar_ok else "a list of 3 numbers"
+        if not isinstance(v, list) or len(v) != 3:
+            raise ScenarioError(f"{key}: expected {what}{' (' + unit + ')' if unit else ''}, got {v!r}")
+        return tuple(elem(x, f"{key}[{i}]") for i, x in enumerate(v))  # type: ignore[return-value]
+
+    return check
+
+
+def _waypoints(v: Any, key: str) -> tuple[tuple[float, ...], ...]:
+    if not isinstance(v, list):
+        raise ScenarioError(f"{key}: expected a list of [x, y, z] or [x, y, z, yaw] lists (m, NED; rad), got {v!r}")
+    out = []
+    for i, wp in enumerate(v):
+        if not isinstance(wp, list) or len(wp) not in (3, 4):
+            raise ScenarioError(f"{key}[{i}]: expected [x, y, z] or [x, y, z, yaw] (m, NED; rad), got {wp!r}")
+        out.append(tuple(_num()(x, f"{key}[{i}][{j}]") for j, x in enumerate(wp)))
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------
+# Schema: section -> key -> checker. Nested tables are dicts.
+# --------------------------------------------------------------------------
+
+_TOP: dict[str, Checker] = {
+    "name": _str(),
+    "description": _str(),
+    "duration": _num(0.0, 3600.0, lo_open=True, unit="s"),
+    "metrics_window": _num(0.0, None, lo_open=True, unit="s"),  # longer than duration: the whole flight
+    "seed": _int(0),
+}
+
+SCHEMA: dict[str, Any] = {
+    **_TOP,
+    "plant": {
+        "airframe": _str(),
+        "integrator": _enum(INTEGRATORS),
+        "physics_dt": _num(0.0, 0.1, lo_open=True, unit="s"),
+        "actuation": _enum(ACTUATIONS),
+        "motor_time_constant": _num(0.0, 1.0, unit="s"),
+        "ground": _bool(),
+    },
+    "disturbance": {
+        "kind": _enum(DISTURBANCE_KINDS),
+        "constant": _vec3(unit="N m"),
+        "amplitude": _vec3(unit="N m"),
+        "omega": _num(0.0, None, unit="rad/s"),
+        "phase": _vec3(unit="rad"),
+    },
+    "reference": {
+        "kind": _enum(REFERENCE_KINDS),
+        "omega_d": _enum(OMEGA_D_METHODS),
+        "radius": _num(0.0, None, lo_open=True, unit="m"),
+        "period": _num(0.0, None, lo_open=True, unit="s"),
+        "climb_rate": _num(unit="m/s"),
+        "z0": _num(unit="m"),
+        "heading": _enum(HEADINGS),
+        "position": _vec3(unit="m"),
+        "yaw": _num(unit="rad"),
+        "step": _vec3(unit="m"),
+        "yaw_step": _num(unit="rad"),
+        "step_time": _num(0.0, None, unit="s"),
+        "step_duration": _num(0.0, None, lo_open=True, unit="s"),
+        "spin_rate": _num(-50.0, 50.0, unit="rad/s"),
+        "waypoints": _waypoints,
+        "speed": _num(0.0, None, lo_open=True, unit="m/s"),
+        "hold_time": _num(0.0, None, unit="s"),
+    },
+    "initial": {
+        "offset": _vec3(unit="m"),
+        "velocity": _vec3(unit="m/s"),
+        "yaw_offset": _num(unit="rad"),
+        "attitude_offset": _vec3(unit="rad"),
+        "omega": _vec3(unit="rad/s"),
+        "position_std": _num(0.0, None, unit="m"),
+        "attitude_std_deg": _num(0.0, None, unit="deg"),
+    },
+    "noise": {
+        "position_std": _num(0.0, None, unit="m"),
+        "velocity_std": _num(0.0, None, unit="m/s"),
+        "attitude_std_deg": _num(0.0, None, unit="deg"),
+        "omega_std": _num(0.0, None, unit="rad/s"),
+    },
+    "control": {
+        "rate": _num(0.0, 10000.0, lo_open=True, unit="Hz"),
+        "attitude": _enum(ATTITUDE_KINDS),
+        "variant": _enum(VARIANTS),
+        "airmode": _enum(AIRMODES),
+        "attitude_gains": {
+            "K": _vec3(lo=0.0, lo_open=True),
+            "k_P": _num(0.0, None, lo_open=True),
+            "k_D": _num(0.0, None, lo_open=True),
+            "k_I": _num(0.0, None),
+        },
+        "position_gains": {
+            "P": _vec3(lo=0.0, lo_open=True, unit="N/m", scalar_ok=True),
+            "L_v": _vec3(lo=0.0, lo_open=True, unit="N s/m", scalar_ok=True),
+            "max_tilt_deg": _num(0.0, 90.0, lo_open=True, hi_open=True, unit="deg"),
+            "min_thrust": _num(0.0, None, unit="N"),
+            "max_thrust": _num(0.0, None, lo_open=True, unit="N"),
+        },
+    },
+}
+
+_SECTION_CLASSES: dict[str, type] = {
+    "plant": PlantConfig,
+    "disturbance": DisturbanceConfig,
+    "reference": ReferenceConfig,
+    "initial": InitialConfig,
+    "noise": NoiseConfig,
+    "control.attitude_gains": AttitudeGains,
+    "control.position_gains": PositionGains,
+}
+
+
+def _did_you_mean(key: str, allowed: Sequence[str]) -> str:
+    low = {a.lower(): a for a in allowed}
+    if key.lower() in low:
+        close = [low[key.lower()]]
+    else:
+        close = difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _validate_table(data: Mapping[str, Any], schema: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """Check every key of ``data`` against ``schema``; return the cleaned values."""
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"[{where}]: expected a table, got {data!r}")
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        full = f"{where}.{key}" if where else key
+        if key not in schema:
+            section = f"section [{where}]" if where else "the top level"
+            raise ScenarioError(
+                f"{full}: unknown key in {section}{_did_you_mean(key, list(schema))}; "
+                f"allowed keys: {', '.join(sorted(schema))}"
+            )
+        spec = schema[key]
+        if isinstance(spec, dict):
+            out[key] = _validate_table(value, spec, full)
+        else:
+            out[key] = spec(value, full)
+    return out
+
+
+def _build(cls: type, values: Mapping[str, Any], nested: Mapping[str, Any] | None = None) -> Any:
+    kwargs = {k: v for k, v in values.items() if not isinstance(v, dict)}
+    if nested:
+        kwargs.update(nested)
+    return cls(**kwargs)
+
+
+def _check_gains(g: AttitudeGains) -> None:
+    """The paper's conditions on the attitude gains (Lemma 1, Theorem 1)."""
+    k = g.K
+    if len({k[0], k[1], k[2]}) != 3:
+        raise ScenarioError(
+            f"control.attitude_gains.K = {list(k)}: the k_i must be distinct positive scalars "
+            "(paper Lemma 1: only then is <K, I - Q> a Morse function on SO(3))"
+        )
+    if not g.k_D > g.k_I:
+        raise ScenarioError(
+            f"control.attitude_gains: k_D = {g.k_D} must exceed k_I = {g.k_I} "
+            "(paper Theorem 1: k_D = k_I + k_DI with k_DI > 0, so that dV/dt <= 0); "
+            "k_I = 0 (the geometric PD) is allowed"
+        )
+
+
+def validate_attitude_gains_table(table: Mapping[str, Any]) -> AttitudeGains:
+    """Validate a ``control.attitude_gains`` table (types, signs, Lemma 1, Theorem 1).
+
+    The one place these rules live: the scenario loader and controllers built
+    directly (``companion.control.attitude``) both call it.
+
+    Raises:
+        ScenarioError: naming the gain and the paper's condition.
+    """
+    clean = _validate_table(table, SCHEMA["control"]["attitude_gains"], "control.attitude_gains")
+    gains = AttitudeGains(**clean)
+    _check_gains(gains)
+    return gains
+
+
+def _cross_checks(sc: Scenario) -> None:
+    ratio = 1.0 / (sc.control.rate * sc.plant.physics_dt)
+    if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+        raise ScenarioError(
+            f"control.rate = {sc.control.rate} Hz: the control period must be a whole number (>= 1) "
+            f"of physics steps plant.physics_dt = {sc.plant.physics_dt} s (rate <= {1.0 / sc.plant.physics_dt:g} Hz, "
+            f"e.g. {', '.join(f'{1.0 / (n * sc.plant.physics_dt):g}' for n in (1, 2, 4, 5))} Hz)"
+        )
+    if sc.duration < sc.plant.physics_dt:
+        raise ScenarioError(f"duration = {sc.duration} s is shorter than one physics step {sc.plant.physics_dt} s")
+    pg = sc.control.position_gains
+    if pg.min_thrust >= pg.max_thrust:
+        raise ScenarioError(
+            f"control.position_gains: min_thrust = {pg.min_thrust} N must be below max_thrust = {pg.max_thrust} N"
+        )
+    ref = sc.reference
+    if ref.kind == "waypoints" and len(ref.waypoints) < 1:
+        raise ScenarioError("reference.waypoints: kind = 'waypoints' needs at least one waypoint [x, y, z(, yaw)]")
+    if sc.disturbance.kind == "sinusoid" and any(a != 0.0 for a in sc.disturbance.amplitude) and sc.disturbance.omega == 0.0:
+        raise ScenarioError("disturbance.omega: a sinusoid with a non-zero amplitude needs omega > 0 (rad/s)")
+
+
+def _fill_defaults(data: dict[str, Any], sc: Scenario) -> dict[str, Any]:
+    """The merged dict with every default filled in (for records of a run)."""
+    from dataclasses import asdict
+
+    full = {
+        "name": sc.name, "description": sc.description, "duration": sc.duration,
+        "metrics_window": sc.metrics_window, "seed": sc.seed,
+        "plant": asdict(sc.plant), "disturbance": asdict(sc.disturbance),
+        "reference": asdict(sc.reference), "initial": asdict(sc.initial),
+        "noise": asdict(sc.noise), "control": asdict(sc.control),
+    }
+
+    def listify(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: listify(v) for k, v in x.items()}
+        if isinstance(x, tuple):
+            return [listify(v) for v in x]
+        return x
+
+    return listify(full)
+
+
+def scenario_from_dict(data: Mapping[str, Any], source: str = "<memory>",
+                       overrides: Sequence[str] = ()) -> Scenario:
+    """Validate a parsed scenario table (file contents with overrides applied).
+
+    Raises:
+        ScenarioError: naming the first offending key.
+    """
+    clean = _validate_table(data, SCHEMA, "")
+    ctl = clean.get("control", {})
+    att = AttitudeGains(**ctl.get("attitude_gains", {}))
+    _check_gains(att)
+    pos = PositionGains(**ctl.get("position_gains", {}))
+    control = _build(ControlConfig, ctl, {"attitude_gains": att, "position_gains": pos})
+    disturbance = _build(DisturbanceConfig, clean.get("disturbance", {}))
+    sc = Scenario(
+        name=clean.get("name", Path(source).stem.replace("_", "-")),
+        description=clean.get("description", ""),
+        duration=clean.get("duration", 30.0),
+        metrics_window=clean.get("metrics_window", 10.0),
+        seed=clean.get("seed", 0),
+        plant=_build(PlantConfig, clean.get("plant", {})),
+        disturbance=disturbance,
+        reference=_build(ReferenceConfig, clean.get("reference", {})),
+        initial=_build(InitialConfig, clean.get("initial", {})),
+        noise=_build(NoiseConfig, clean.get("noise", {})),
+        control=control,
+        raw={},
+        source=source,
+        overrides=tuple(overrides),
+    )
+    _cross_checks(sc)
+    sc.raw.update(_fill_defaults(dict(data), sc))
+    return sc
+
+
+# --------------------------------------------------------------------------
+# Overrides
+# --------------------------------------------------------------------------
+
+_BARE_WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_KEY_PATH = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """Split ``section.key=value`` into the key path and the TOML-parsed value.
+
+    The value is a TOML value (``0.5``, ``"hover"``, ``[1, 2, 3]``, ``true``). A bare
+    word (``hover``, as a shell leaves ``"hover"`` after removing the quotes) is
+    taken as a string.
+    """
+    if not isinstance(text, str) or "=" not in text:
+        raise ScenarioError(f"override {text!r}: expected section.key=value, e.g. control.attitude_gains.k_I=0.0")
+    key, value = (s.strip() for s in text.split("=", 1))
+    if not _KEY_PATH.match(key):
+        raise ScenarioError(f"override {text!r}: {key!r} is not a dotted key like control.attitude_gains.k_I")
+    if value == "":
+        raise ScenarioError(f"override {text!r}: missing value after '='")
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        if _BARE_WORD.match(value):
+            parsed = value
+        else:
+            raise ScenarioError(
+                f"override {text!r}: {value!r} is not a TOML value (numbers 0.5, strings \"hover\", lists [1, 2, 3])"
+            ) from None
+    return key.split("."), parsed
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return a deep copy of ``data`` with each ``section.key=value`` override applied.
+
+    Missing tables along the path are created; unknown keys are caught later by
+    validation (with a did-you-mean). Raises :class:`ScenarioError` on a malformed
+    override or when the path goes through a non-table value.
+    """
+    if isinstance(overrides, str):
+        raise ScenarioError(f"overrides: expected a sequence of 'section.key=value' strings, got the string {overrides!r}")
+    out = copy.deepcopy(dict(data))
+    for text in overrides:
+        path, value = parse_override(text)
+        node = out
+        for i, part in enumerate(path[:-1]):
+            nxt = node.setdefault(part, {})
+            if not isinstance(nxt, dict):
+                raise ScenarioError(
+                    f"override {text!r}: {'.'.join(path[: i + 1])} is a value ({nxt!r}), not a section"
+                )
+            node = nxt
+        if isinstance(node.get(path[-1]), dict):
+            raise ScenarioError(f"override {text!r}: {'.'.join(path)} is a section; set one of its keys")
+        node[path[-1]] = value
+    return out
+
+
+# --------------------------------------------------------------------------
+# Files and names
+# --------------------------------------------------------------------------
+
+
+def _bundled_dir() -> Path:
+    return Path(str(resources.files("geopid.scenario") / "scenarios"))
+
+
+def list_scenarios() -> list[str]:
+    """Names of the bundled scenarios (``paper-helix``, ``hover``, ...), sorted."""
+    return sorted(p.stem.replace("_", "-") for p in _bundled_dir().glob("*.toml"))
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """File of a bundled scenario name, or the given path.
+
+    A ``Path``, or a string containing a path separator or ending in ``.toml``,
+    is a path; anything else is a bundled name (``-`` and ``_`` are equivalent).
+    """
+    if isinstance(name_or_path, Path):
+        return name_or_path
+    if not isinstance(name_or_path, str) or not name_or_path:
+        raise ScenarioError(f"scenario: expected a name or a path, got {name_or_path!r}")
+    s = name_or_path
+    if "/" in s or "\\" in s or s.endswith(".toml"):
+        return Path(s)
+    p = _bundled_dir() / f"{s.replace('-', '_')}.toml"
+    if not p.exists():
+        names = list_scenarios()
+        raise ScenarioError(
+            f"no bundled scenario {s!r}{_did_you_mean(s.replace('_', '-'), names)}; "
+            f"bundled: {', '.join(names)} (or give a path to a .toml file)"
+        )
+    return p
+
+
+def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Load, override and validate a scenario.
+
+    Args:
+        name_or_path: bundled name (``"paper-helix"``) or path of a TOML file.
+        overrides: ``section.key=value`` strings, applied in order
+            (``"control.attitude_gains.k_I=0.0"``, ``"reference.kind=\\"hover\\""``).
+
+    Raises:
+        ScenarioError: unknown name/file, bad TOML, unknown key, wrong type or range.
+    """
+    p = scenario_path(name_or_path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file {p}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    merged = apply_overrides(data, overrides)
+    try:
+        return scenario_from_dict(merged, source=str(p), overrides=overrides)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{p.name}: {exc}") from None

@@ -1,0 +1,50 @@
+"""Live flight view in rerun, shared by the vehicle (``sim_bridge``) and the companion.
+
+Producers fill plain samples and hand them to a :class:`FlightRecorder`, whose
+``record()`` never blocks; a thread batches them into rerun. Frames: world NED,
+body FRD, quaternions ``(w, x, y, z)`` (ARCHITECTURE.md section 2). Time: simulated
+seconds on the ``sim_time`` timeline.
+
+Example (one process; the other uses the same ``recording_id`` and its own role)::
+
+    from geopid.view import FlightRecorder, VehicleSample, ControlSample
+
+    with FlightRecorder("serve+save:out/{recording_id}.{role}.rrd",
+                        recording_id="run-1", role="vehicle") as fr:
+        for k in range(n):
+            fr.record(VehicleSample(t, position, q, velocity, omega, motors))
+        fr.event("landed")
+
+Open the files of both processes as one flight with ``rerun a.rrd b.rrd``.
+"""
+
+from geopid.view.entities import LEVELS, TIMELINE, ControlSample, Event, VehicleSample
+from geopid.view.recorder import RECORDING_ID_ENV, FlightRecorder, RecorderStats, new_recording_id
+from geopid.view.sinks import (
+    SPEC_HELP,
+    OpenedSinks,
+    PortInUseError,
+    ServeSpec,
+    SinkSpec,
+    SinkSpecError,
+    parse_sink_spec,
+)
+
+__all__ = [
+    "FlightRecorder",
+    "RecorderStats",
+    "VehicleSample",
+    "ControlSample",
+    "Event",
+    "LEVELS",
+    "TIMELINE",
+    "SinkSpec",
+    "ServeSpec",
+    "SinkSpecError",
+    "PortInUseError",
+    "OpenedSinks",
+    "parse_sink_spec",
+    "SPEC_HELP",
+    "RECORDING_ID_ENV",
+    "new_recording_id",
+]

@@ -1,0 +1,377 @@
+"""``FlightRecorder``: a non-blocking front to one rerun recording stream.
+
+The producer (a control loop, the vehicle's step loop) calls :meth:`record`,
+which only appends to a bounded in-memory queue under a lock held for a few
+hundred nanoseconds; when the queue is full the oldest sample is dropped and
+counted. A daemon thread wakes every ``batch_period_s``, takes the whole queue
+and logs it with ``send_columns`` (one call per entity per batch) through
+:class:`geopid.view.entities.FlightLayout`. rerun's own ``rr.log`` costs tens of
+microseconds with multi-millisecond stalls (ARCHITECTURE.md section 6), which is why
+nothing here logs on the caller's thread.
+
+Each recorder owns its ``rr.RecordingStream`` (never the global one), so a
+vehicle recorder and a companion recorder can live in one process, and two
+processes given the same ``recording_id`` and ``app_id`` write into one
+recording that the viewer shows as one flight.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import os
+import sys
+import threading
+import time
+import traceback
+import uuid
+import weakref
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, Literal
+
+from geopid.view import entities as E
+from geopid.view.entities import SAMPLE_TYPES, ControlSample, Event, Sample, VehicleSample
+from geopid.view.sinks import OpenedSinks, SinkSpec, open_sinks, parse_sink_spec
+
+Role = Literal["companion", "vehicle"]
+ROLES: tuple[str, ...] = ("companion", "vehicle")
+RECORDING_ID_ENV = "FLIGHTVIEW_RECORDING_ID"
+
+
+def new_recording_id() -> str:
+    """A readable unique recording id: ``flight-YYYYmmdd-HHMMSS-xxxxxx``."""
+    return time.strftime("flight-%Y%m%d-%H%M%S-") + uuid.uuid4().hex[:6]
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+@dataclass(frozen=True)
+class RecorderStats:
+    """Counters of one recorder.
+
+    Attributes:
+        recorded: samples accepted by ``record()`` (events included).
+        dropped: samples dropped because the queue was full (oldest first).
+        dropped_closed: samples offered after ``close()``.
+        logged: samples the thread has logged.
+        invalid: samples logged only partly (e.g. wrong motor count).
+        batches: batches the thread has logged.
+        thread_s: wall time the thread spent logging (s); includes waiting for the GIL.
+        thread_cpu_s: CPU time of the thread while logging (s).
+        errors: batches that raised (the thread keeps going).
+        last_error: text of the last such error.
+        queued: samples waiting now.
+    """
+
+    recorded: int
+    dropped: int
+    dropped_closed: int
+    logged: int
+    invalid: int
+    batches: int
+    thread_s: float
+    thread_cpu_s: float
+    errors: int
+    last_error: str | None
+    queued: int
+
+    @property
+    def thread_us_per_sample(self) -> float:
+        """Mean logging-thread CPU time per logged sample (us)."""
+        return 1e6 * self.thread_cpu_s / self.logged if self.logged else math.nan
+
+
+class FlightRecorder:
+    """Live flight view of one process (see module docstring).
+
+    Args:
+        sink: a sink spec (text or :class:`SinkSpec`, see :mod:`geopid.view.sinks`),
+            e.g. ``"auto"``, ``"spawn"``, ``"serve+save:out/f.rrd"``, ``"off"``.
+        recording_id: shared by the processes of one flight; None takes
+            ``$FLIGHTVIEW_RECORDING_ID`` or makes a new one.
+        app_id: rerun application id (same in every process of a flight).
+        airframe: ``mixer.Airframe`` for the body drawing; None = default quad-X.
+        role: ``"vehicle"`` (ground truth) or ``"companion"`` (references, errors);
+            names the event log and fills ``{role}`` in save paths.
+        queue_size: bound of the sample queue (samples).
+        batch_period_s: how often the thread logs a batch (s); also the live latency.
+        pose_rate_hz: rate of the 3D poses, arrows and path points (Hz).
+        ground_extent_m: half width of the ground grid (m).
+        blueprint: the layout sent as the app's default (None: :func:`make_blueprint`).
+        announce: where to print where the recording goes (None: silent).
+
+    Use as a context manager so that Ctrl-C still flushes and closes the file::
+
+        with FlightRecorder("save:out/f.rrd", recording_id="run1", role="vehicle") as fr:
+            fr.record(VehicleSample(t, p, q, v, w, motors))
+
+    Raises:
+        ValueError: bad sink spec, role or parameter (before anything starts).
+        PortInUseError: a requested serve port is busy.
+    """
+
+    def __init__(
+        self,
+        sink: SinkSpec | str = "auto",
+        recording_id: str | None = None,
+        app_id: str = "geopid",
+        airframe: Any | None = None,
+        role: Role = "companion",
+        *,
+        queue_size: int = 100_000,
+        batch_period_s: float = 0.1,
+        pose_rate_hz: float = 30.0,
+        ground_extent_m: float = 5.0,
+        blueprint: Any | None = None,
+        announce: Callable[[str], None] | None = _stderr,
+    ) -> None:
+        if role not in ROLES:
+            raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+        if not isinstance(app_id, str) or not app_id:
+            raise ValueError(f"app_id must be a non-empty string, got {app_id!r}")
+        if not (isinstance(queue_size, int) and queue_size >= 1):
+            raise ValueError(f"queue_size must be an int >= 1, got {queue_size!r}")
+        if not (batch_period_s > 0 and math.isfinite(batch_period_s)):
+            raise ValueError(f"batch_period_s must be > 0 s, got {batch_period_s!r}")
+        spec = parse_sink_spec(sink)
+        if recording_id is None:
+            recording_id = os.environ.get(RECORDING_ID_ENV) or new_recording_id()
+        if not isinstance(recording_id, str) or not recording_id:
+            raise ValueError(f"recording_id must be a non-empty string, got {recording_id!r}")
+
+        self.role: str = role
+        self.app_id = app_id
+        self.recording_id = recording_id
+        self._announce = announce
+        self._maxsize = queue_size
+        self._period = float(batch_period_s)
+        self._lock = threading.Lock()
+        self._queue: deque[Sample] = deque()
+        self._recorded = 0
+        self._dropped = 0
+        self._dropped_closed = 0
+        self._logged = 0
+        self._invalid = 0
+        self._batches = 0
+        self._thread_s = 0.0
+        self._thread_cpu_s = 0.0
+        self._errors = 0
+        self._last_error: str | None = None
+        self._last_t = 0.0
+        self._closed = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._rec: Any = None
+
+        if airframe is None:
+            # Lazy: only the default needs mixer (one copy of the airframe, ARCHITECTURE.md section 1);
+            # any object with positions, axes, km and weight will do.
+            from mixer.airframe import default_airframe
+
+            airframe = default_airframe()
+        self.airframe = airframe
+        self._layout = E.FlightLayout.from_airframe(airframe, pose_rate_hz=pose_rate_hz, ground_extent_m=ground_extent_m)
+
+        if spec.is_off:
+            self.sinks = OpenedSinks(spec=spec)
+            self._enabled = False
+            return
+
+        import rerun as rr
+
+        from geopid.view.blueprint import make_blueprint
+
+        self._rec = rr.RecordingStream(app_id, recording_id=recording_id)
+        self.sinks = open_sinks(
+            self._rec,
+            spec,
+            role=role,
+            recording_id=recording_id,
+            default_blueprint=blueprint if blueprint is not None else make_blueprint(),
+        )
+        try:
+            self._rec.send_recording_name(f"{app_id} {recording_id}")
+            self._layout.log_static_world(self._rec, role)
+            if role == "vehicle":
+                self._layout.log_static_vehicle(self._rec)
+        except BaseException:
+            self._rec.disconnect()
+            self.sinks.close()  # no orphaned web-viewer process
+            raise
+        self._enabled = True
+        self._thread = threading.Thread(target=self._run, name=f"flightview-{role}", daemon=True)
+        self._thread.start()
+        # If the caller forgets close(), still finish the file at exit (weakref: do not keep us alive).
+        ref = weakref.ref(self)
+        self._atexit = lambda: (r := ref()) is not None and r.close()
+        atexit.register(self._atexit)
+        if announce is not None:
+            announce(self.describe())
+
+    # -- producer side ---------------------------------------------------------------------
+
+    def record(self, sample: Sample) -> None:
+        """Queue one sample for logging; never blocks, never logs on this thread.
+
+        When the queue is full the oldest queued sample is dropped (counted in
+        ``stats().dropped``). After :meth:`close` samples are counted and ignored.
+
+        Raises:
+            TypeError: not a VehicleSample, ControlSample or Event.
+        """
+        if type(sample) not in SAMPLE_TYPES:
+            raise TypeError(f"record() takes VehicleSample, ControlSample or Event, got {type(sample).__name__}")
+        if not self._enabled:
+            if self._closed:
+                self._dropped_closed += 1
+            return
+        with self._lock:
+            q = self._queue
+            if len(q) >= self._maxsize:
+                q.popleft()
+                self._dropped += 1
+            q.append(sample)
+            self._recorded += 1
+        self._last_t = sample.t
+
+    def event(self, text: str, level: str = "INFO", t: float | None = None) -> None:
+        """Queue an event log line at sim time ``t`` (s; default: the last recorded sample's).
+
+        Raises:
+            ValueError: unknown level (see ``entities.LEVELS``) or non-text message.
+        """
+        self.record(Event(self._last_t if t is None else t, text, level))
+
+    # -- thread side ---------------------------------------------------------------------------
+
+    def _take(self) -> deque[Sample]:
+        with self._lock:
+            batch, self._queue = self._queue, deque()
+        return batch
+
+    def _run(self) -> None:
+        while True:
+            stopping = self._stop.wait(self._period)
+            batch = self._take()
+            if batch:
+                t0, c0 = time.perf_counter(), time.thread_time()
+                try:
+                    self._handle_batch(batch)
+                except Exception as err:  # keep recording; the flight must not die for its view
+                    self._errors += 1
+                    self._last_error = f"{type(err).__name__}: {err}"
+                    if self._errors == 1:
+                        _stderr("flightview: logging error (recording continues):\n" + traceback.format_exc())
+                self._thread_s += time.perf_counter() - t0
+                self._thread_cpu_s += time.thread_time() - c0
+                self._batches += 1
+                self._logged += len(batch)
+            if stopping and not self._queue:
+                return
+
+    def _handle_batch(self, batch: deque[Sample]) -> None:
+        vehicle: list[VehicleSample] = []
+        control: list[ControlSample] = []
+        events: list[Event] = []
+        for s in batch:
+            if type(s) is VehicleSample:
+                vehicle.append(s)
+            elif type(s) is ControlSample:
+                control.append(s)
+            else:
+                events.append(s)  # type: ignore[arg-type]
+        rec = self._rec
+        bad = self._layout.log_vehicle(rec, vehicle) + self._layout.log_control(rec, control)
+        if bad:
+            if self._invalid == 0:
+                events.append(
+                    Event(self._last_t, f"flightview: motor vectors of the wrong length (airframe has {self._layout.n}); not plotted", "WARN")
+                )
+            self._invalid += bad
+        if events:
+            self._layout.log_events(rec, events, self.role)
+
+    # -- lifecycle -------------------------------------------------------------------------------
+
+    def stats(self) -> RecorderStats:
+        """A snapshot of the counters."""
+        return RecorderStats(
+            recorded=self._recorded,
+            dropped=self._dropped,
+            dropped_closed=self._dropped_closed,
+            logged=self._logged,
+            invalid=self._invalid,
+            batches=self._batches,
+            thread_s=self._thread_s,
+            thread_cpu_s=self._thread_cpu_s,
+            errors=self._errors,
+            last_error=self._last_error,
+            queued=len(self._queue),
+        )
+
+    @property
+    def rows(self) -> dict[str, int]:
+        """Rows logged so far per entity path (thread side; for tests and stats)."""
+        return dict(self._layout.rows)
+
+    def describe(self) -> str:
+        """Where this recording goes and how to open it (multi-line text)."""
+        head = f"flightview [{self.role}] recording {self.recording_id!r} (app {self.app_id!r})"
+        return head + "\n" + self.sinks.describe()
+
+    def flush(self, timeout_s: float = 10.0) -> None:
+        """Wait until everything queued so far has been handed to the sinks."""
+        if not self._enabled:
+            return
+        deadline = time.monotonic() + timeout_s
+        target = self._recorded
+        while self._logged + self._dropped < target and time.monotonic() < deadline:
+            time.sleep(min(self._period / 4, 0.01))
+        self._rec.flush(timeout_sec=max(0.0, deadline - time.monotonic()))
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Log what is queued, flush, and close every sink (finishes the .rrd). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        was_enabled, self._enabled = self._enabled, False
+        if not was_enabled:
+            return
+        atexit.unregister(self._atexit)
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                _stderr(f"flightview: logging thread did not finish within {timeout_s} s; closing anyway")
+        try:
+            self._rec.flush(timeout_sec=timeout_s)
+        except Exception as err:  # a gone viewer must not turn shutdown into a crash
+            _stderr(f"flightview: flush failed: {err}")
+        self._rec.disconnect()  # writes the .rrd footer, stops the gRPC server
+        self.sinks.close()
+        if self._announce is not None:
+            st = self.stats()
+            msg = f"flightview [{self.role}] closed: {st.logged} samples logged"
+            if st.dropped:
+                msg += f", {st.dropped} dropped (queue full)"
+            if st.errors:
+                msg += f", {st.errors} logging errors (last: {st.last_error})"
+            if self.sinks.save_path is not None:
+                msg += f"; open with: rerun {self.sinks.save_path}"
+            self._announce(msg)
+
+    def __enter__(self) -> FlightRecorder:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
