@@ -87,8 +87,9 @@ def _instance(text: str) -> int:
     except ValueError:
         i = -1
     if not 0 <= i < MAX_INSTANCE:
-        raise argparse.ArgumentTypeError(f"expected an integer in 0..{MAX_INSTANCE - 1} (PX4 SITL instance), "
-                                         f"got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected an integer in 0..{MAX_INSTANCE - 1} (PX4 SITL instance), got {text!r}"
+        )
     return i
 
 
@@ -119,34 +120,83 @@ def _on_off(text: str) -> bool:
     return text == "on"
 
 
-def _common(p: argparse.ArgumentParser, rerun_default: str, stale_default: float = 0.2,
-            rerun_state_default: bool = True) -> None:
-    p.add_argument("--scenario", default="paper-helix", metavar="NAME|PATH",
-                   help="bundled scenario name or TOML path (default paper-helix)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario key, e.g. control.attitude_gains.k_I=0.0 (repeatable)")
+def _common(
+    p: argparse.ArgumentParser, rerun_default: str, stale_default: float = 0.2, rerun_state_default: bool = True
+) -> None:
+    p.add_argument(
+        "--scenario",
+        default="paper-helix",
+        metavar="NAME|PATH",
+        help="bundled scenario name or TOML path (default paper-helix)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override a scenario key, e.g. control.attitude_gains.k_I=0.0 (repeatable)",
+    )
     p.add_argument("--mode", type=_mode, default="motors", help="motors | attitude | rates (default motors)")
-    p.add_argument("--lockstep", action="store_true", help="drive the bundled vehicle in lockstep (sim-bridge --lockstep)")
-    p.add_argument("--rate", type=positive_float, default=None, metavar="HZ",
-                   help="control rate (default: scenario control.rate in lockstep, 250 Hz in real time)")
-    p.add_argument("--duration", type=positive_float, default=None, metavar="S",
-                   help="mission length (default: scenario duration)")
-    p.add_argument("--rerun", nargs="+", default=[rerun_default], metavar="SPEC",
-                   help=f"flightview sink: off, auto, spawn, serve, save PATH.rrd, connect URL; "
-                        f"combine with '+' (default {rerun_default})")
-    p.add_argument("--rerun-state", type=_on_off, default=rerun_state_default, metavar="on|off",
-                   help="also record the vehicle state the companion receives (the body's pose) and the vehicle's "
-                        "messages; off when the vehicle records its own into the same recording "
-                        f"(default {'on' if rerun_state_default else 'off'})")
-    p.add_argument("--hover-thrust", type=_fraction, default=None, metavar="H",
-                   help="the vehicle's normalized hover thrust (PX4 MPC_THR_HOVER); default from the airframe")
-    p.add_argument("--connect-timeout", type=positive_float, default=10.0, metavar="S",
-                   help="wait this long for the vehicle's heartbeat (default 10)")
-    p.add_argument("--stale-timeout", type=positive_float, default=stale_default, metavar="S",
-                   help=f"no state for this long stops the stream (default {stale_default:g})")
-    p.add_argument("--heartbeat-timeout", type=positive_float, default=3.0, metavar="S",
-                   help="nothing from the vehicle's autopilot (heartbeat or any other message) for this long = "
-                        "vehicle lost (default 3)")
+    p.add_argument(
+        "--lockstep", action="store_true", help="drive the bundled vehicle in lockstep (sim-bridge --lockstep)"
+    )
+    p.add_argument(
+        "--rate",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="control rate (default: scenario control.rate in lockstep, 250 Hz in real time)",
+    )
+    p.add_argument(
+        "--duration", type=positive_float, default=None, metavar="S", help="mission length (default: scenario duration)"
+    )
+    p.add_argument(
+        "--rerun",
+        nargs="+",
+        default=[rerun_default],
+        metavar="SPEC",
+        help=f"flightview sink: off, auto, spawn, serve, save PATH.rrd, connect URL; "
+        f"combine with '+' (default {rerun_default})",
+    )
+    p.add_argument(
+        "--rerun-state",
+        type=_on_off,
+        default=rerun_state_default,
+        metavar="on|off",
+        help="also record the vehicle state the companion receives (the body's pose) and the vehicle's "
+        "messages; off when the vehicle records its own into the same recording "
+        f"(default {'on' if rerun_state_default else 'off'})",
+    )
+    p.add_argument(
+        "--hover-thrust",
+        type=_fraction,
+        default=None,
+        metavar="H",
+        help="the vehicle's normalized hover thrust (PX4 MPC_THR_HOVER); default from the airframe",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=positive_float,
+        default=10.0,
+        metavar="S",
+        help="wait this long for the vehicle's heartbeat (default 10)",
+    )
+    p.add_argument(
+        "--stale-timeout",
+        type=positive_float,
+        default=stale_default,
+        metavar="S",
+        help=f"no state for this long stops the stream (default {stale_default:g})",
+    )
+    p.add_argument(
+        "--heartbeat-timeout",
+        type=positive_float,
+        default=3.0,
+        metavar="S",
+        help="nothing from the vehicle's autopilot (heartbeat or any other message) for this long = "
+        "vehicle lost (default 3)",
+    )
     p.add_argument("--recording-id", default=None, help="flightview recording id (share it with the vehicle)")
     add_signing_key_option(p, "sign what we send, accept only correctly signed vehicle messages")
     p.add_argument("--quiet", action="store_true", help="only warnings, errors and the summary")
@@ -163,35 +213,53 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--report", type=Path, default=None, metavar="PATH", help="write the flight summary as JSON")
 
     demo = sub.add_parser(
-        "demo", help="start the bundled vehicle and fly a scenario (paper-helix)",
+        "demo",
+        help="start the bundled vehicle and fly a scenario (paper-helix)",
         description="Start the bundled vehicle (sim-bridge) and fly a scenario with the live flight view: "
-                    "paper-helix by default (30 s mission with the disturbance, real time), then print the "
-                    "summary with where the recording is and how to open it.",
+        "paper-helix by default (30 s mission with the disturbance, real time), then print the "
+        "summary with where the recording is and how to open it.",
         epilog="--stale-timeout defaults to 0.5 s here (0.2 s in fly/run): the vehicle, the viewer and the "
-               "companion share this machine, and 0.5 s still stops the stream before the vehicle's own "
-               "offboard-loss failsafe (1 s). Exit codes: 0 flown, 1 flight failed, 2 usage, 3 vehicle lost "
-               "or did not start, 130 Ctrl-C (it lands first; the recording is closed).",
+        "companion share this machine, and 0.5 s still stops the stream before the vehicle's own "
+        "offboard-loss failsafe (1 s). Exit codes: 0 flown, 1 flight failed, 2 usage, 3 vehicle lost "
+        "or did not start, 130 Ctrl-C (it lands first; the recording is closed).",
     )
     _common(demo, "auto", stale_default=0.5, rerun_state_default=False)
     demo.add_argument("--report", type=Path, default=None, metavar="PATH", help="write the flight summary as JSON")
     demo.add_argument("--instance", type=_instance, default=None, help="SITL instance (default: the first free one)")
     demo.add_argument("--speed", type=positive_float, default=None, help="sim-bridge --speed (real-time factor)")
-    demo.add_argument("--vehicle-log", type=Path, default=None, metavar="PATH",
-                      help="where the vehicle's output goes (default out/demo/sim-bridge-<instance>.log)")
+    demo.add_argument(
+        "--vehicle-log",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="where the vehicle's output goes (default out/demo/sim-bridge-<instance>.log)",
+    )
 
     run = sub.add_parser("run", help="daemon: hold the link and fly missions on command")
     _common(run, "off")
     run.add_argument("--url", default=DEFAULT_URL, help=f"connection URL (default {DEFAULT_URL})")
     run.add_argument("--control", type=Path, default=None, metavar="PATH", help="UNIX socket for commands")
-    run.add_argument("--on-loss", choices=("exit", "reconnect"), default="reconnect",
-                     help="when the vehicle is lost: wait for it (default) or exit (code 3)")
+    run.add_argument(
+        "--on-loss",
+        choices=("exit", "reconnect"),
+        default="reconnect",
+        help="when the vehicle is lost: wait for it (default) or exit (code 3)",
+    )
 
     ctl = sub.add_parser("ctl", help="send a command to a running daemon")
-    ctl.add_argument("--control", type=Path, default=None, metavar="PATH",
-                     help="the daemon's socket (default: that of udpin://...:14540)")
-    ctl.add_argument("--timeout", type=positive_float, default=3600.0, metavar="S",
-                     help="wait this long for the answer")
-    ctl.add_argument("words", nargs=argparse.REMAINDER, help="status | fly [...] | land | stop | wait [S] | stall S | quit")
+    ctl.add_argument(
+        "--control",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help="the daemon's socket (default: that of udpin://...:14540)",
+    )
+    ctl.add_argument(
+        "--timeout", type=positive_float, default=3600.0, metavar="S", help="wait this long for the answer"
+    )
+    ctl.add_argument(
+        "words", nargs=argparse.REMAINDER, help="status | fly [...] | land | stop | wait [S] | stall S | quit"
+    )
     return p
 
 
@@ -205,11 +273,22 @@ def _options(ns: argparse.Namespace) -> FlyOptions:
     if ns.hover_thrust is not None and not 0.0 < ns.hover_thrust < 1.0:
         raise SessionError(f"--hover-thrust: must be in (0, 1), got {ns.hover_thrust:g}")
     return FlyOptions(
-        scenario=ns.scenario, overrides=list(ns.overrides), url=getattr(ns, "url", DEFAULT_URL), mode=ns.mode,
-        lockstep=ns.lockstep, rate_hz=ns.rate, duration=ns.duration, rerun=" ".join(ns.rerun),
-        report=getattr(ns, "report", None), connect_timeout=ns.connect_timeout, hover_thrust=ns.hover_thrust,
-        on_loss=getattr(ns, "on_loss", "exit"), safety=safety, recording_id=ns.recording_id,
-        rerun_state=ns.rerun_state, signing=load_signing_key(ns.signing_key, SessionError, console.warn),
+        scenario=ns.scenario,
+        overrides=list(ns.overrides),
+        url=getattr(ns, "url", DEFAULT_URL),
+        mode=ns.mode,
+        lockstep=ns.lockstep,
+        rate_hz=ns.rate,
+        duration=ns.duration,
+        rerun=" ".join(ns.rerun),
+        report=getattr(ns, "report", None),
+        connect_timeout=ns.connect_timeout,
+        hover_thrust=ns.hover_thrust,
+        on_loss=getattr(ns, "on_loss", "exit"),
+        safety=safety,
+        recording_id=ns.recording_id,
+        rerun_state=ns.rerun_state,
+        signing=load_signing_key(ns.signing_key, SessionError, console.warn),
     )
 
 
@@ -224,12 +303,18 @@ def _cmd_fly(ns: argparse.Namespace, interrupt: Interrupt) -> int:
 
 def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
     """``companion demo`` (module docstring): vehicle up, flight, vehicle down, summary."""
+    from companion.report import print_table, write_json
+    from companion.session import (
+        EXIT_FLIGHT_FAILED,
+        fly,
+        load_setup,
+        open_recorder,
+        recording_summary,
+        vehicle_sink_spec,
+    )
+    from companion.sitl import MAX_INSTANCE, VehicleProcess, find_free_instance, instance_free, instance_ports
     from geopid.view import new_recording_id, parse_sink_spec
     from geopid.view.sinks import expand_path
-
-    from companion.report import print_table, write_json
-    from companion.session import EXIT_FLIGHT_FAILED, fly, load_setup, open_recorder, recording_summary, vehicle_sink_spec
-    from companion.sitl import MAX_INSTANCE, VehicleProcess, find_free_instance, instance_free, instance_ports
 
     opts = _options(ns)
     check_rerun_spec(opts.rerun, SessionError)
@@ -240,8 +325,10 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
             raise SessionError(f"--instance: must be in 0..{MAX_INSTANCE - 1}, got {ns.instance}")
         if not instance_free(ns.instance):
             ports = ", ".join(f"{proto} {port}" for proto, port in instance_ports(ns.instance).values())
-            raise SessionError(f"--instance {ns.instance}: its ports ({ports}) are in use (another vehicle or "
-                               "companion there?); leave --instance out to take the first free one")
+            raise SessionError(
+                f"--instance {ns.instance}: its ports ({ports}) are in use (another vehicle or "
+                "companion there?); leave --instance out to take the first free one"
+            )
         instance = ns.instance
     else:
         instance = find_free_instance(0)
@@ -258,10 +345,18 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
         extra += ["--speed", f"{ns.speed:g}"]
     if ns.signing_key is not None:
         extra += ["--signing-key", str(Path(ns.signing_key).resolve())]
-    console.info(f"starting the bundled vehicle: sim-bridge --instance {instance} --scenario {opts.scenario}"
-                 f"{' --lockstep' if opts.lockstep else ''} (log {log})")
-    vehicle = VehicleProcess(instance, scenario=opts.scenario, lockstep=opts.lockstep, extra_args=extra,
-                             log_path=log, env={"FLIGHTVIEW_RECORDING_ID": opts.recording_id})
+    console.info(
+        f"starting the bundled vehicle: sim-bridge --instance {instance} --scenario {opts.scenario}"
+        f"{' --lockstep' if opts.lockstep else ''} (log {log})"
+    )
+    vehicle = VehicleProcess(
+        instance,
+        scenario=opts.scenario,
+        lockstep=opts.lockstep,
+        extra_args=extra,
+        log_path=log,
+        env={"FLIGHTVIEW_RECORDING_ID": opts.recording_id},
+    )
     summary: dict[str, Any] | None = None
     vehicle_stopped = False
     try:
@@ -284,8 +379,11 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
             recorder.flush()
             summary["recording"] = recording_summary(recorder, vehicle_files)
         if summary["exit_code"] == 0 and vehicle_files and not Path(vehicle_files[0]).is_file():
-            summary.update(ok=False, exit_code=EXIT_FLIGHT_FAILED,
-                           error=f"the bundled vehicle wrote no recording at {vehicle_files[0]} (log {log})")
+            summary.update(
+                ok=False,
+                exit_code=EXIT_FLIGHT_FAILED,
+                error=f"the bundled vehicle wrote no recording at {vehicle_files[0]} (log {log})",
+            )
         if report_path is not None:
             write_json(summary, report_path)
         print_table(summary)
@@ -349,10 +447,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     previous = signal.signal(signal.SIGINT, on_sigint)
     signal.signal(signal.SIGTERM, on_sigint)
-    from mixer.airframe import AirframeError
-    from geopid.scenario import ScenarioError
-
     from companion.link import LinkError
+    from geopid.scenario import ScenarioError
+    from mixer.airframe import AirframeError
 
     try:
         if ns.command == "ctl":

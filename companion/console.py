@@ -21,7 +21,7 @@ from typing import TextIO
 
 _state = {"quiet": False, "t0": time.monotonic()}
 _stream: list[TextIO | None] = [None]
-_queue: "queue.SimpleQueue[tuple[str, threading.Event | None]]" = queue.SimpleQueue()
+_queue: queue.SimpleQueue[tuple[str, threading.Event | None]] = queue.SimpleQueue()
 _writer: list[threading.Thread | None] = [None]
 _start_lock = threading.Lock()
 

@@ -50,10 +50,10 @@ from companion.outputs import (
     ThrustMapping,
 )
 from companion.state_estimate import StateEstimate
-from mixer.airframe import Airframe
-from mixer.allocation import Allocator
 from geopid.scenario import Scenario
 from geopid.so3 import quat_from_matrix
+from mixer.airframe import Airframe
+from mixer.allocation import Allocator
 
 Array = NDArray[np.float64]
 
@@ -117,8 +117,15 @@ class ControlStack:
         rate_law: the rates-mode law (default :class:`GeometricRateLaw` with PX4's gains).
     """
 
-    def __init__(self, scenario: Scenario, airframe: Airframe, mode: OutputMode, dt: float,
-                 hover_thrust: float | None = None, rate_law: GeometricRateLaw | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        airframe: Airframe,
+        mode: OutputMode,
+        dt: float,
+        hover_thrust: float | None = None,
+        rate_law: GeometricRateLaw | None = None,
+    ) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"control period dt (s): must be > 0, got {dt!r}")
         self.mode = OutputMode(mode)
@@ -154,8 +161,14 @@ class ControlStack:
 
     def _attitude_reference(self, state: StateEstimate, ref: ReferenceSample, pos: object) -> AttitudeReference:
         if self.omega_d_method == "analytic":
-            ar = self._analytic.update(ref, A=pos.A, R=state.R, omega=state.omega,  # type: ignore[attr-defined]
-                                       velocity=state.velocity, thrust=pos.thrust)  # type: ignore[attr-defined]
+            ar = self._analytic.update(
+                ref,
+                A=pos.A,
+                R=state.R,
+                omega=state.omega,  # type: ignore[attr-defined]
+                velocity=state.velocity,
+                thrust=pos.thrust,
+            )  # type: ignore[attr-defined]
             return AttitudeReference(pos.R_d, ar.Omega_d, ar.dOmega_d)  # type: ignore[attr-defined]
         return self._fd.update(pos.R_d)  # type: ignore[attr-defined]
 
@@ -201,9 +214,18 @@ class ControlStack:
                 saturated = saturated or limited
                 sp = AttitudeSetpoint(np.array((1.0, 0.0, 0.0, 0.0)), rates, thrust, rates_only=True)
         return ControlOutput(
-            setpoint=sp, thrust_n=thrust_n, torque=torque, torque_demand=tau_demand, R_d=R_d, Omega_d=np.asarray(Om_d, dtype=float),
-            attitude_error=_angle_of(Q), omega_error=omega_err, position_error=state.position - ref.position,
-            position_d=np.asarray(ref.position, dtype=float), saturated=bool(saturated), integrator=integrator,
+            setpoint=sp,
+            thrust_n=thrust_n,
+            torque=torque,
+            torque_demand=tau_demand,
+            R_d=R_d,
+            Omega_d=np.asarray(Om_d, dtype=float),
+            attitude_error=_angle_of(Q),
+            omega_error=omega_err,
+            position_error=state.position - ref.position,
+            position_d=np.asarray(ref.position, dtype=float),
+            saturated=bool(saturated),
+            integrator=integrator,
         )
 
     def _step_motors(self, state: StateEstimate, ref: ReferenceSample, h: float) -> ControlOutput:
@@ -219,7 +241,8 @@ class ControlStack:
         R = state.R
         rl = R.tolist()
         f, rows, _a_lim, A, tilted, low, high = self.position.solve(
-            state.position.tolist(), state.velocity.tolist(), rl, ref)
+            state.position.tolist(), state.velocity.tolist(), rl, ref
+        )
         R_d = np.array(rows)
         if self.omega_d_method == "analytic":
             ar = self._analytic.update(ref, A=np.array(A), R=R, omega=state.omega, velocity=state.velocity, thrust=f)
@@ -235,11 +258,18 @@ class ControlStack:
         self._saturated = alloc_sat
         c = 0.5 * (out[6] + out[10] + out[14] - 1.0)  # angle of Q, as _angle_of
         return ControlOutput(
-            setpoint=MotorSetpoint(u), thrust_n=thrust_n, torque=torque, torque_demand=np.array((t0, t1, t2)),
-            R_d=R_d, Omega_d=Om_d, attitude_error=math.acos(max(-1.0, min(1.0, c))),
-            omega_error=np.array(out[15:18]), position_error=state.position - ref.position,
+            setpoint=MotorSetpoint(u),
+            thrust_n=thrust_n,
+            torque=torque,
+            torque_demand=np.array((t0, t1, t2)),
+            R_d=R_d,
+            Omega_d=Om_d,
+            attitude_error=math.acos(max(-1.0, min(1.0, c))),
+            omega_error=np.array(out[15:18]),
+            position_error=state.position - ref.position,
             position_d=np.asarray(ref.position, dtype=float),
-            saturated=bool(tilted or low or high or alloc_sat), integrator=law.integrator_used,
+            saturated=bool(tilted or low or high or alloc_sat),
+            integrator=law.integrator_used,
         )
 
     def idle(self, state: StateEstimate | None) -> Setpoint:

@@ -80,7 +80,7 @@ def default_control_path(url_port: int | None = None) -> Path:
 @dataclass
 class _Request:
     line: str
-    reply: "queue.Queue[dict[str, Any]]"
+    reply: queue.Queue[dict[str, Any]]
 
 
 class ControlServer:
@@ -123,7 +123,7 @@ class ControlServer:
         while not self._stop.is_set():
             try:
                 conn, _ = self._sock.accept()
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 return
@@ -206,12 +206,15 @@ class Daemon:
     def _status(self) -> dict[str, Any]:
         v = self.link.vehicle if self.link is not None else None
         return {
-            "ok": True, "state": self.state,
+            "ok": True,
+            "state": self.state,
             "phase": self.flight.sequencer.phase.value if self.flight is not None else None,
-            "vehicle": None if v is None else {"sysid": v.sysid, "mode": v.mode_name, "armed": v.armed,
-                                               "status": v.status_name},
-            "last": None if self.last_summary is None else {
-                k: self.last_summary.get(k) for k in ("scenario", "mode", "ok", "error", "exit_code")},
+            "vehicle": None
+            if v is None
+            else {"sysid": v.sysid, "mode": v.mode_name, "armed": v.armed, "status": v.status_name},
+            "last": None
+            if self.last_summary is None
+            else {k: self.last_summary.get(k) for k in ("scenario", "mode", "ok", "error", "exit_code")},
             "rejected": None if self.link is None else self.link.rejected_counts(),
         }
 
@@ -236,9 +239,14 @@ class Daemon:
             try:
                 ns = _fly_parser().parse_args(args)
                 mode = self.opts.mode if ns.mode is None else OutputMode.parse(ns.mode)
-                fo = replace(self.opts, scenario=ns.scenario or self.opts.scenario, mode=mode,
-                             duration=ns.duration if ns.duration is not None else self.opts.duration,
-                             overrides=list(self.opts.overrides) + list(ns.overrides), report=None)
+                fo = replace(
+                    self.opts,
+                    scenario=ns.scenario or self.opts.scenario,
+                    mode=mode,
+                    duration=ns.duration if ns.duration is not None else self.opts.duration,
+                    overrides=list(self.opts.overrides) + list(ns.overrides),
+                    report=None,
+                )
                 load_setup(fo)  # validate now, answer with the error
             except (argparse.ArgumentError, ValueError, ScenarioError, SessionError) as exc:
                 req.reply.put({"ok": False, "error": str(exc)})
@@ -290,8 +298,9 @@ class Daemon:
             self._quit = True
             req.reply.put({"ok": True})
         else:
-            req.reply.put({"ok": False, "error": f"unknown command {cmd!r}; commands: status, fly, land, stop, wait, stall, "
-                                                 "quit"})
+            req.reply.put(
+                {"ok": False, "error": f"unknown command {cmd!r}; commands: status, fly, land, stop, wait, stall, quit"}
+            )
 
     def _answer_waiters(self, done: bool) -> None:
         now = time.monotonic()
@@ -334,8 +343,10 @@ class Daemon:
                     self.state = "idle"
                 self._idle_step(server)
                 if self.link is not None and self.link.heartbeat_age() > self.opts.safety.heartbeat_timeout_s:
-                    console.warn(f"vehicle lost: no heartbeat for {self.opts.safety.heartbeat_timeout_s:g} s and no other "
-                                 "message from its autopilot either")
+                    console.warn(
+                        f"vehicle lost: no heartbeat for {self.opts.safety.heartbeat_timeout_s:g} s and no other "
+                        "message from its autopilot either"
+                    )
                     if self.opts.on_loss == "exit":
                         return EXIT_LINK_LOST
                     self._drop_link()
@@ -427,12 +438,26 @@ class Daemon:
             self._answer_waiters(done=False)
 
         try:
-            summary = fly_mission(self.link, sc, airframe, fo, interrupt, recorder, reader_running=self._reader,
-                                  on_tick=on_tick, on_flight=on_flight)
+            summary = fly_mission(
+                self.link,
+                sc,
+                airframe,
+                fo,
+                interrupt,
+                recorder,
+                reader_running=self._reader,
+                on_tick=on_tick,
+                on_flight=on_flight,
+            )
         except SessionError as exc:
             console.error(str(exc))
-            summary = {"ok": False, "error": str(exc), "exit_code": exc.exit_code, "scenario": sc.name,
-                       "mode": fo.mode.value}
+            summary = {
+                "ok": False,
+                "error": str(exc),
+                "exit_code": exc.exit_code,
+                "scenario": sc.name,
+                "mode": fo.mode.value,
+            }
         finally:
             self.flight = None
             self.state = "idle"
@@ -470,7 +495,7 @@ def ctl(path: Path, words: list[str], timeout: float = 3600.0) -> dict[str, Any]
         raise SessionError(f"--control {path}: no daemon there (start one with 'companion run')") from None
     except ConnectionRefusedError:
         raise SessionError(f"--control {path}: no daemon is listening there (stale socket file?)") from None
-    except socket.timeout:
+    except TimeoutError:
         raise SessionError(f"--control {path}: no answer within {timeout:g} s") from None
     if not raw:
         raise SessionError(f"--control {path}: the daemon closed the connection")

@@ -68,9 +68,9 @@ from companion.outputs import OutputMode, Setpoint, setpoint_is_finite
 from companion.safety import AuthorityLoss, AuthorityMonitor, SafetyMonitor, Verdict
 from companion.sequencer import FLYING_PHASES, Command, Phase, Plan, Sequencer, SequencerConfig, VehicleView
 from companion.state_estimate import StateEstimate
-from mixer.airframe import Airframe
 from geopid.scenario import Scenario
 from geopid.so3 import quat_from_matrix
+from mixer.airframe import Airframe
 
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_SEVERITY_WARNING = 4
@@ -102,8 +102,15 @@ def vehicle_view(v: VehicleStatus | None, landed_state: int) -> VehicleView:
         return VehicleView()
     landed = None if landed_state == 0 else landed_state == MAV_LANDED_STATE_ON_GROUND
     ready = v.system_status in (3, 4)  # MAV_STATE_STANDBY, MAV_STATE_ACTIVE
-    return VehicleView(armed=v.armed, offboard=v.is_offboard, landed=landed, ready=ready, status=v.status_name,
-                       mode=v.mode_name, heartbeat_t=v.received)
+    return VehicleView(
+        armed=v.armed,
+        offboard=v.is_offboard,
+        landed=landed,
+        ready=ready,
+        status=v.status_name,
+        mode=v.mode_name,
+        heartbeat_t=v.received,
+    )
 
 
 @dataclass(frozen=True)
@@ -170,10 +177,18 @@ class Flight:
             the received state and STATUSTEXTs again (module docstring).
     """
 
-    def __init__(self, scenario: Scenario, airframe: Airframe, mode: OutputMode, dt: float,
-                 sequencer_config: SequencerConfig, safety: SafetyMonitor,
-                 hover_thrust: float | None = None, recorder: Any | None = None,
-                 vehicle_recorded: bool = False) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        airframe: Airframe,
+        mode: OutputMode,
+        dt: float,
+        sequencer_config: SequencerConfig,
+        safety: SafetyMonitor,
+        hover_thrust: float | None = None,
+        recorder: Any | None = None,
+        vehicle_recorded: bool = False,
+    ) -> None:
         self.scenario = scenario
         self.mode = OutputMode(mode)
         self.dt = float(dt)
@@ -186,13 +201,17 @@ class Flight:
         self.first_t: float | None = None
         self.last_t: float | None = None
         self.sequencer = Sequencer(
-            make_reference(scenario.reference), sequencer_config, start_offset=scenario.initial.offset,
-            yaw_offset=scenario.initial.yaw_offset, log=self._sequencer_log,
+            make_reference(scenario.reference),
+            sequencer_config,
+            start_offset=scenario.initial.offset,
+            yaw_offset=scenario.initial.yaw_offset,
+            log=self._sequencer_log,
         )
         self.safety = safety
         # Bounded: it keeps only the samples the metrics window can select (issue 9 soak).
-        self.metrics = MetricsCollector(with_torque=self.mode is OutputMode.MOTORS,
-                                        window=min(scenario.metrics_window, sequencer_config.duration))
+        self.metrics = MetricsCollector(
+            with_torque=self.mode is OutputMode.MOTORS, window=min(scenario.metrics_window, sequencer_config.duration)
+        )
         self.result = FlightResult()
         self.ticks = 0
         self.streamed = 0
@@ -247,8 +266,10 @@ class Flight:
             self.note(f"heartbeat: mode {vehicle.mode}", "WARN" if left_offboard else "INFO")
             self._seen_mode = vehicle.mode
         if vehicle.armed is not None and vehicle.armed != self._seen_armed:
-            self.note("heartbeat: armed" if vehicle.armed else "heartbeat: disarmed",
-                      "WARN" if (not vehicle.armed and self.sequencer.flying) else "INFO")
+            self.note(
+                "heartbeat: armed" if vehicle.armed else "heartbeat: disarmed",
+                "WARN" if (not vehicle.armed and self.sequencer.flying) else "INFO",
+            )
             self._seen_armed = vehicle.armed
 
     def handle_event(self, ev: LinkEvent) -> None:
@@ -264,8 +285,12 @@ class Flight:
                 self.result.refusals.append(msg)
                 console.warn(msg)
                 self.note(msg, "WARN")
-            if (ev.command == MAV_CMD_DO_SET_MODE and ev.accepted and self._offboard_at is None
-                    and self.sequencer.phase == Phase.OFFBOARD):
+            if (
+                ev.command == MAV_CMD_DO_SET_MODE
+                and ev.accepted
+                and self._offboard_at is None
+                and self.sequencer.phase == Phase.OFFBOARD
+            ):
                 self._offboard_at = ev.received
             self.sequencer.on_ack(ev.command, ev.result, result_name(ev.result))
         elif ev.kind == "text":
@@ -304,8 +329,11 @@ class Flight:
         """
         verdict = self.safety.check(state_age, heartbeat_age)
         if verdict is Verdict.HEARTBEAT_LOST and not self.finished:
-            self.fail(f"vehicle lost: no heartbeat for {self.safety.config.heartbeat_timeout_s:g} s and no other "
-                      "message from its autopilot either", vehicle_lost=True)
+            self.fail(
+                f"vehicle lost: no heartbeat for {self.safety.config.heartbeat_timeout_s:g} s and no other "
+                "message from its autopilot either",
+                vehicle_lost=True,
+            )
         elif verdict is Verdict.STATE_STALE and not self.finished and self.sequencer.phase != Phase.WAIT_STATE:
             self.result.stale_state = True
             self.fail(
@@ -325,8 +353,10 @@ class Flight:
         if vehicle.offboard is False and seq.flying and self._offboard_at is not None and t_hb > self._offboard_at:
             mode = vehicle.mode or "another mode"
             self.result.left_offboard = vehicle.mode or "?"
-            self.fail(f"the vehicle left OFFBOARD for {mode} by itself during {seq.phase.value} (its failsafe, "
-                      "RC or a ground station took over): flight ended, set-points stopped, control not taken back")
+            self.fail(
+                f"the vehicle left OFFBOARD for {mode} by itself during {seq.phase.value} (its failsafe, "
+                "RC or a ground station took over): flight ended, set-points stopped, control not taken back"
+            )
 
     def tick(self, now: float, state: StateEstimate | None, vehicle: VehicleView) -> TickOutput:
         """One control tick at ``now`` (s, the sequencer's clock) with the freshest ``state``."""
@@ -351,8 +381,9 @@ class Flight:
             ground = self.sequencer.ground_z  # NED: height = ground_z - z
             self.mission_height_max = max(self.mission_height_max, ground - float(state.position[2]))
             if plan.reference is not None:
-                self.mission_ref_height_min = min(self.mission_ref_height_min,
-                                                  ground - float(plan.reference.position[2]))
+                self.mission_ref_height_min = min(
+                    self.mission_ref_height_min, ground - float(plan.reference.position[2])
+                )
         if plan.reset_controller:
             self.stack.reset()
             self._last_step_t = None
@@ -383,8 +414,13 @@ class Flight:
         self.steps += 1
         if plan.mission_time is not None:
             tau = math.nan if out.torque_demand is None else float(np.linalg.norm(out.torque_demand))
-            self.metrics.add(plan.mission_time, out.attitude_error, float(np.linalg.norm(out.omega_error)),
-                             float(np.linalg.norm(out.position_error)), tau)
+            self.metrics.add(
+                plan.mission_time,
+                out.attitude_error,
+                float(np.linalg.norm(out.omega_error)),
+                float(np.linalg.norm(out.position_error)),
+                tau,
+            )
         if self.recorder is not None:
             self._record(state, out)
         if self.authority is not None and (emergency := self._check_authority(state, out, vehicle)) is not None:
@@ -397,10 +433,13 @@ class Flight:
         assert self.authority is not None
         seq = self.sequencer
         # Not the HEARTBEAT's armed/mode: at 1 Hz of wall time it lags the lockstep vehicle by seconds.
-        airborne = (seq.phase in (Phase.TAKEOFF, Phase.SETTLE, Phase.MISSION, Phase.LAND)
-                    and float(state.position[2]) < seq.ground_z - self.authority.config.min_height_m)
-        loss = self.authority.update(state.t, state.velocity, state.R, out.attitude_error, out.thrust_n,
-                                     out.saturated, airborne)
+        airborne = (
+            seq.phase in (Phase.TAKEOFF, Phase.SETTLE, Phase.MISSION, Phase.LAND)
+            and float(state.position[2]) < seq.ground_z - self.authority.config.min_height_m
+        )
+        loss = self.authority.update(
+            state.t, state.velocity, state.R, out.attitude_error, out.thrust_n, out.saturated, airborne
+        )
         if loss is None:
             return None
         self.authority_loss = loss
@@ -420,14 +459,22 @@ class Flight:
         from geopid.view import ControlSample
 
         sp = out.setpoint
-        self.recorder.record(ControlSample(
-            t=state.t, position_d=out.position_d, q_d=quat_from_matrix(out.R_d),
-            att_err_deg=math.degrees(out.attitude_error), omega_err_norm=float(np.linalg.norm(out.omega_error)),
-            pos_err_m=float(np.linalg.norm(out.position_error)),
-            # attitude and rates modes: the torque is computed onboard, unknown here (NaN: a gap in the plot)
-            tau=out.torque if out.torque is not None else np.full(3, math.nan), thrust_N=out.thrust_n,
-            F_I=out.integrator, motor_commands=getattr(sp, "commands", None), saturated=out.saturated,
-        ))
+        self.recorder.record(
+            ControlSample(
+                t=state.t,
+                position_d=out.position_d,
+                q_d=quat_from_matrix(out.R_d),
+                att_err_deg=math.degrees(out.attitude_error),
+                omega_err_norm=float(np.linalg.norm(out.omega_error)),
+                pos_err_m=float(np.linalg.norm(out.position_error)),
+                # attitude and rates modes: the torque is computed onboard, unknown here (NaN: a gap in the plot)
+                tau=out.torque if out.torque is not None else np.full(3, math.nan),
+                thrust_N=out.thrust_n,
+                F_I=out.integrator,
+                motor_commands=getattr(sp, "commands", None),
+                saturated=out.saturated,
+            )
+        )
 
     # -- results ------------------------------------------------------------------------------
 
@@ -441,17 +488,22 @@ class Flight:
         m = self.mission_metrics()
         if m.n == 0:
             return ""
-        if (self.mission_ref_height_min >= 2.0 * MIN_FLIGHT_HEIGHT_M
-                and self.mission_height_max < MIN_FLIGHT_HEIGHT_M):
-            return (f"the vehicle never left the ground: at most {max(self.mission_height_max, 0.0):.2f} m above "
-                    f"its take-off point during the mission, the reference at least "
-                    f"{self.mission_ref_height_min:.2f} m (not flown)")
+        if self.mission_ref_height_min >= 2.0 * MIN_FLIGHT_HEIGHT_M and self.mission_height_max < MIN_FLIGHT_HEIGHT_M:
+            return (
+                f"the vehicle never left the ground: at most {max(self.mission_height_max, 0.0):.2f} m above "
+                f"its take-off point during the mission, the reference at least "
+                f"{self.mission_ref_height_min:.2f} m (not flown)"
+            )
         if math.isfinite(m.pos_rms_m) and m.pos_rms_m > MAX_POS_RMS_M:
-            return (f"the vehicle did not fly the mission: position error RMS {m.pos_rms_m:.2f} m over the last "
-                    f"{m.window_s:g} s, above the {MAX_POS_RMS_M:g} m of a flown mission")
+            return (
+                f"the vehicle did not fly the mission: position error RMS {m.pos_rms_m:.2f} m over the last "
+                f"{m.window_s:g} s, above the {MAX_POS_RMS_M:g} m of a flown mission"
+            )
         if math.isfinite(m.att_rms_deg) and m.att_rms_deg > MAX_ATT_RMS_DEG:
-            return (f"the vehicle did not fly the mission: attitude error RMS {m.att_rms_deg:.1f} deg over the last "
-                    f"{m.window_s:g} s, above the {MAX_ATT_RMS_DEG:g} deg of a flown mission")
+            return (
+                f"the vehicle did not fly the mission: attitude error RMS {m.att_rms_deg:.1f} deg over the last "
+                f"{m.window_s:g} s, above the {MAX_ATT_RMS_DEG:g} deg of a flown mission"
+            )
         return ""
 
     def finish(self, interrupted: bool = False) -> FlightResult:

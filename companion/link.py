@@ -90,7 +90,7 @@ from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # ODOMETRY (id 331) needs MAVLink 2
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
 mavutil.set_dialect("common")
 mavlink = mavutil.mavlink
@@ -99,6 +99,7 @@ import numpy as np  # noqa: E402
 
 from companion import console  # noqa: E402
 from companion.state_estimate import AttitudePositionFuser, StateEstimate, make_state  # noqa: E402
+from companion.urls import LinkUrl, UrlError, parse_url  # noqa: E402
 from geopid.mavlink.signing import (  # noqa: E402
     SigningCounters,
     SigningKey,
@@ -111,14 +112,31 @@ from geopid.mavlink.signing import (  # noqa: E402
 from geopid.mavlink.wire import decode_frame, decoders_for  # noqa: E402
 from geopid.mavlink.wire.fast_decode import mavlink2 as _mavwire_dialect  # noqa: E402
 from geopid.so3 import matrix_from_quat, quat_normalize  # noqa: E402
-from companion.urls import LinkUrl, UrlError, parse_url  # noqa: E402
 
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 
 # PX4 custom main modes (src/modules/commander/px4_custom_mode.h) and AUTO sub modes.
-PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED", 8: "RATTITUDE"}
-PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW", 9: "PRECLAND"}
+PX4_MAIN_MODES = {
+    1: "MANUAL",
+    2: "ALTCTL",
+    3: "POSCTL",
+    4: "AUTO",
+    5: "ACRO",
+    6: "OFFBOARD",
+    7: "STABILIZED",
+    8: "RATTITUDE",
+}
+PX4_AUTO_SUB_MODES = {
+    1: "READY",
+    2: "TAKEOFF",
+    3: "LOITER",
+    4: "MISSION",
+    5: "RTL",
+    6: "LAND",
+    8: "FOLLOW",
+    9: "PRECLAND",
+}
 PX4_MAIN_OFFBOARD = 6
 
 # SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK).
@@ -146,8 +164,13 @@ STATUSTEXT_MAX_CHUNKS = 20  # 1000 characters
 TEXT_MAX_CHARS = 1000
 
 MSG_ID = {
-    "HEARTBEAT": 0, "SYS_STATUS": 1, "ATTITUDE_QUATERNION": 31, "LOCAL_POSITION_NED": 32,
-    "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331, "ACTUATOR_OUTPUT_STATUS": 375,
+    "HEARTBEAT": 0,
+    "SYS_STATUS": 1,
+    "ATTITUDE_QUATERNION": 31,
+    "LOCAL_POSITION_NED": 32,
+    "EXTENDED_SYS_STATE": 245,
+    "ODOMETRY": 331,
+    "ACTUATOR_OUTPUT_STATUS": 375,
 }
 
 # What the vehicle sends that we read (module docstring), decoded per datagram by geopid.mavlink.wire (one
@@ -156,12 +179,22 @@ MSG_ID = {
 # control tick in lockstep, the rest at a few Hz. Anything else, and any datagram that is not
 # exactly one good frame of these types, goes through pymavlink as before. Only when pymavlink's
 # dialect here is the one geopid.mavlink.wire decodes (MAVLINK20, common).
-_FAST_RX = decoders_for((
-    mavlink.MAVLink_odometry_message, mavlink.MAVLink_heartbeat_message, mavlink.MAVLink_command_ack_message,
-    mavlink.MAVLink_sys_status_message, mavlink.MAVLink_extended_sys_state_message,
-    mavlink.MAVLink_actuator_output_status_message, mavlink.MAVLink_attitude_quaternion_message,
-    mavlink.MAVLink_local_position_ned_message,
-)) if mavlink is _mavwire_dialect else {}  # fmt: skip
+_FAST_RX = (
+    decoders_for(
+        (
+            mavlink.MAVLink_odometry_message,
+            mavlink.MAVLink_heartbeat_message,
+            mavlink.MAVLink_command_ack_message,
+            mavlink.MAVLink_sys_status_message,
+            mavlink.MAVLink_extended_sys_state_message,
+            mavlink.MAVLink_actuator_output_status_message,
+            mavlink.MAVLink_attitude_quaternion_message,
+            mavlink.MAVLink_local_position_ned_message,
+        )
+    )
+    if mavlink is _mavwire_dialect
+    else {}
+)
 
 
 class LinkError(RuntimeError):
@@ -300,7 +333,12 @@ def decode_odometry(msg: Any, received: float) -> StateEstimate | None:
     elif msg.child_frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD):
         return None
     return make_state(
-        msg.time_usec * 1e-6, (msg.x, msg.y, msg.z), v, q, (msg.rollspeed, msg.pitchspeed, msg.yawspeed), received,
+        msg.time_usec * 1e-6,
+        (msg.x, msg.y, msg.z),
+        v,
+        q,
+        (msg.rollspeed, msg.pitchspeed, msg.yawspeed),
+        received,
     )
 
 
@@ -338,8 +376,9 @@ class MavLink:
         signing: MAVLink 2 signing key (module docstring), or None.
     """
 
-    def __init__(self, url: str, component: int = COMPANION_COMPID, heartbeat_hz: float = 1.0,
-                 signing: SigningKey | None = None) -> None:
+    def __init__(
+        self, url: str, component: int = COMPANION_COMPID, heartbeat_hz: float = 1.0, signing: SigningKey | None = None
+    ) -> None:
         try:
             self.url: LinkUrl = parse_url(url)
         except UrlError as exc:
@@ -385,7 +424,7 @@ class MavLink:
 
     # -- connection -------------------------------------------------------------------
 
-    def open(self) -> "MavLink":
+    def open(self) -> MavLink:
         """Open the connection (binds or connects); raises :class:`LinkError`."""
         check_port_free(self.url)
         try:
@@ -507,7 +546,7 @@ class MavLink:
                 pass
             self._conn = None
 
-    def __enter__(self) -> "MavLink":
+    def __enter__(self) -> MavLink:
         return self.open() if self._conn is None else self
 
     def __exit__(self, *exc: object) -> None:
@@ -637,8 +676,10 @@ class MavLink:
         self._reported_total = total
         self._report_at = now
         what = ", ".join(f"{n} {k}" for k, n in sorted(new.items()))
-        console.warn(f"rejected input from {self.url}: {sum(new.values())} since the last report ({what}); "
-                     f"{sum(counts.values())} in all")
+        console.warn(
+            f"rejected input from {self.url}: {sum(new.values())} since the last report ({what}); "
+            f"{sum(counts.values())} in all"
+        )
 
     def _next_message(self, conn: Any, per_datagram: bool) -> Any:
         """The next message, or None when nothing more has arrived.
@@ -703,8 +744,10 @@ class MavLink:
         """Why a vehicle may not answer, as far as signing can explain it ("" if it cannot)."""
         c = self.signing_counters
         if c is not None and c.rejected and c.accepted == 0:
-            return (f" (signing: {c.describe()} from {self.url}; is the vehicle using the same "
-                    "--signing-key, or any key at all?)")
+            return (
+                f" (signing: {c.describe()} from {self.url}; is the vehicle using the same "
+                "--signing-key, or any key at all?)"
+            )
         if c is None and self.signed_frames_seen:
             return " (the vehicle signs its messages: give the companion its --signing-key)"
         return ""
@@ -722,8 +765,14 @@ class MavLink:
             v = self.vehicle
             if v is None or (v.sysid == src_sys and v.compid == src_comp):
                 self.vehicle = VehicleStatus(
-                    src_sys, src_comp, msg.type, msg.autopilot, msg.base_mode, msg.custom_mode,
-                    msg.system_status, now,
+                    src_sys,
+                    src_comp,
+                    msg.type,
+                    msg.autopilot,
+                    msg.base_mode,
+                    msg.custom_mode,
+                    msg.system_status,
+                    now,
                 )
                 if v is None:
                     self._conn.mav.srcSystem = src_sys  # our sysid = the vehicle's (CONTRACTS)
@@ -756,16 +805,19 @@ class MavLink:
                 self._reject("state from another component")
                 return None
             st = self._fuser.attitude(
-                msg.time_boot_ms * 1e-3, np.array((msg.q1, msg.q2, msg.q3, msg.q4)),
-                np.array((msg.rollspeed, msg.pitchspeed, msg.yawspeed)), now,
+                msg.time_boot_ms * 1e-3,
+                np.array((msg.q1, msg.q2, msg.q3, msg.q4)),
+                np.array((msg.rollspeed, msg.pitchspeed, msg.yawspeed)),
+                now,
             )
             return self._new_state(st) if st is not None else None
         if mtype == "LOCAL_POSITION_NED":
             if not own:
                 self._reject("state from another component")
                 return None
-            self._fuser.position(msg.time_boot_ms * 1e-3, np.array((msg.x, msg.y, msg.z)),
-                                 np.array((msg.vx, msg.vy, msg.vz)))
+            self._fuser.position(
+                msg.time_boot_ms * 1e-3, np.array((msg.x, msg.y, msg.z)), np.array((msg.vx, msg.vy, msg.vz))
+            )
             return None
         if mtype == "COMMAND_ACK":
             if msg.target_system in (0, self._conn.mav.srcSystem) and msg.target_component in (0, self.component):
@@ -828,8 +880,11 @@ class MavLink:
 
     def _new_state(self, st: StateEstimate) -> StateEstimate | None:
         last = self.latest_state
-        if (last is not None and abs(st.t - last.t) > MAX_STAMP_JUMP_S
-                and st.received - last.received < STAMP_REANCHOR_S):
+        if (
+            last is not None
+            and abs(st.t - last.t) > MAX_STAMP_JUMP_S
+            and st.received - last.received < STAMP_REANCHOR_S
+        ):
             # C9: a state far from the stream's time while the stream is alive is not the vehicle's
             # (a spoofed stamp would jump the lockstep flight clock and every later tick would be ignored).
             self._reject("state stamp jump")
@@ -858,7 +913,8 @@ class MavLink:
             now = time.monotonic()
             if now >= deadline:
                 hint = self.signing_hint() or (
-                    " (is the vehicle running and sending there? PX4 SITL instance i sends to 14540+i)")
+                    " (is the vehicle running and sending there? PX4 SITL instance i sends to 14540+i)"
+                )
                 raise LinkError(f"no vehicle heartbeat on {self.url} within {timeout:g} s{hint}")
             if should_stop is not None and should_stop():
                 raise LinkError("stopped while waiting for the vehicle")
@@ -872,6 +928,7 @@ class MavLink:
 
     def start_reader(self) -> None:
         """Pump in a background thread until :meth:`close` (real-time mode)."""
+
         def run() -> None:
             while not self._stop.is_set() and self._conn is not None:
                 try:
@@ -880,6 +937,7 @@ class MavLink:
                     return
                 except Exception:  # a malformed packet must not kill the reader
                     self.bad_packets += 1
+
         th = threading.Thread(target=run, name="mavlink-reader", daemon=True)
         th.start()
         self._threads.append(th)
@@ -892,6 +950,7 @@ class MavLink:
             while not self._stop.is_set():
                 self.send_heartbeat()
                 self._stop.wait(period)
+
         th = threading.Thread(target=run, name="mavlink-heartbeat", daemon=True)
         th.start()
         self._threads.append(th)
@@ -920,7 +979,11 @@ class MavLink:
     def send_heartbeat(self) -> bool:
         """Our HEARTBEAT: onboard controller, no autopilot, active."""
         return self._send(
-            "heartbeat_send", mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+            "heartbeat_send",
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
             mavlink.MAV_STATE_ACTIVE,
         )
 
@@ -944,13 +1007,22 @@ class MavLink:
         sysid, compid = self.target
         return self._send("set_actuator_control_target_send", int(time_usec), 0, sysid, compid, c)
 
-    def send_attitude_target(self, time_boot_ms: int, q: Sequence[float], body_rates: Sequence[float],
-                             thrust: float, type_mask: int) -> bool:
+    def send_attitude_target(
+        self, time_boot_ms: int, q: Sequence[float], body_rates: Sequence[float], thrust: float, type_mask: int
+    ) -> bool:
         """SET_ATTITUDE_TARGET: ``q`` (w, x, y, z) body FRD to NED, body rates (rad/s), thrust 0..1 along -z."""
         sysid, compid = self.target
         return self._send(
-            "set_attitude_target_send", int(time_boot_ms) & 0xFFFFFFFF, sysid, compid, int(type_mask),
-            [float(x) for x in q], float(body_rates[0]), float(body_rates[1]), float(body_rates[2]), float(thrust),
+            "set_attitude_target_send",
+            int(time_boot_ms) & 0xFFFFFFFF,
+            sysid,
+            compid,
+            int(type_mask),
+            [float(x) for x in q],
+            float(body_rates[0]),
+            float(body_rates[1]),
+            float(body_rates[2]),
+            float(thrust),
         )
 
     def time_boot_ms(self) -> int:

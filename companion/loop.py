@@ -47,7 +47,6 @@ from companion.link import MavLink
 from companion.outputs import AttitudeSetpoint, MotorSetpoint, Setpoint
 from companion.state_estimate import StateEstimate
 
-
 FROZEN_CLOCK_S = 2.0  # real time: the vehicle's ODOMETRY stamps stand still this long (wall s)
 NO_ODOMETRY_S = 10.0  # lockstep: no first ODOMETRY within this long (wall s)
 
@@ -125,7 +124,7 @@ class StreamQuantiles:
     max are exact.
     """
 
-    __slots__ = ("n", "min", "max", "_count", "_sum", "_first", "_mixed")
+    __slots__ = ("_count", "_first", "_mixed", "_sum", "max", "min", "n")
 
     def __init__(self) -> None:
         self.n = 0
@@ -234,8 +233,22 @@ class LoopTimer:
         n = self.n
         wall = time.monotonic() - self.wall_start
         if n == 0:
-            return LoopStats(self.kind, 0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan,
-                             self.missed, math.nan, math.nan, math.nan, wall, 0.0)
+            return LoopStats(
+                self.kind,
+                0,
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+                self.missed,
+                math.nan,
+                math.nan,
+                math.nan,
+                wall,
+                0.0,
+            )
         if self._per_n:
             mean_period = self._per_mean
             std_period = math.sqrt(max(self._per_m2 / self._per_n, 0.0))
@@ -248,12 +261,20 @@ class LoopTimer:
         step = self._step
         ms = 1e3
         return LoopStats(
-            kind=self.kind, ticks=n, loop_hz=1.0 / mean_period if mean_period > 0 else math.nan,
-            period_mean_ms=mean_period * ms, period_std_ms=std_period * ms,
-            jitter_p50_ms=jit.percentile(50) * ms, jitter_p99_ms=jit.percentile(99) * ms,
-            jitter_max_ms=jit.max * ms, missed_deadlines=int(self.missed),
-            step_p50_ms=step.percentile(50) * ms, step_p99_ms=step.percentile(99) * ms,
-            step_max_ms=step.max * ms, wall_s=wall, wall_ticks_per_s=n / wall if wall > 0 else math.nan,
+            kind=self.kind,
+            ticks=n,
+            loop_hz=1.0 / mean_period if mean_period > 0 else math.nan,
+            period_mean_ms=mean_period * ms,
+            period_std_ms=std_period * ms,
+            jitter_p50_ms=jit.percentile(50) * ms,
+            jitter_p99_ms=jit.percentile(99) * ms,
+            jitter_max_ms=jit.max * ms,
+            missed_deadlines=int(self.missed),
+            step_p50_ms=step.percentile(50) * ms,
+            step_p99_ms=step.percentile(99) * ms,
+            step_max_ms=step.max * ms,
+            wall_s=wall,
+            wall_ticks_per_s=n / wall if wall > 0 else math.nan,
         )
 
 
@@ -295,8 +316,14 @@ def _handle_interrupt(flight: Flight, interrupt: Interrupt | None) -> bool:
     return flight.finished
 
 
-def run_realtime(link: MavLink, flight: Flight, rate_hz: float, interrupt: Interrupt | None = None,
-                 spin_s: float = 2e-4, on_tick: Callable[[TickOutput], None] | None = None) -> LoopStats:
+def run_realtime(
+    link: MavLink,
+    flight: Flight,
+    rate_hz: float,
+    interrupt: Interrupt | None = None,
+    spin_s: float = 2e-4,
+    on_tick: Callable[[TickOutput], None] | None = None,
+) -> LoopStats:
     """Fly ``flight`` at ``rate_hz`` on the wall clock until it finishes (module docstring)."""
     period = 1.0 / float(rate_hz)
     timer = LoopTimer("realtime", period)
@@ -325,15 +352,19 @@ def run_realtime(link: MavLink, flight: Flight, rate_hz: float, interrupt: Inter
         state = link.latest_state
         if state is None:  # nothing to fly on yet: no tick, nothing sent
             if now - clock_since > flight.sequencer.config.wait_state_timeout_s:
-                flight.fail(f"no state stream from the vehicle after {flight.sequencer.config.wait_state_timeout_s:g} s")
+                flight.fail(
+                    f"no state stream from the vehicle after {flight.sequencer.config.wait_state_timeout_s:g} s"
+                )
             timer.add(woke, lateness, perf() - woke)
             next_t += period
             continue
         if state.t != clock_t:
             clock_t, clock_since = state.t, now
         elif now - clock_since > FROZEN_CLOCK_S:
-            flight.fail(f"the vehicle's clock has not advanced for {FROZEN_CLOCK_S:g} s "
-                        "(a vehicle in lockstep? fly with --lockstep)")
+            flight.fail(
+                f"the vehicle's clock has not advanced for {FROZEN_CLOCK_S:g} s "
+                "(a vehicle in lockstep? fly with --lockstep)"
+            )
             break
         # The sequencer and the references run on the vehicle's clock (the state's stamp), so
         # that the reference, the finite differences and the integrators all see the plant's
@@ -354,8 +385,13 @@ def run_realtime(link: MavLink, flight: Flight, rate_hz: float, interrupt: Inter
     return timer.stats()
 
 
-def run_lockstep(link: MavLink, flight: Flight, dt: float, interrupt: Interrupt | None = None,
-                 on_tick: Callable[[TickOutput], None] | None = None) -> LoopStats:
+def run_lockstep(
+    link: MavLink,
+    flight: Flight,
+    dt: float,
+    interrupt: Interrupt | None = None,
+    on_tick: Callable[[TickOutput], None] | None = None,
+) -> LoopStats:
     """Fly ``flight`` in lockstep with the vehicle: one step per ODOMETRY (module docstring)."""
     timer = LoopTimer("lockstep", dt)
     perf = time.perf_counter
@@ -371,8 +407,10 @@ def run_lockstep(link: MavLink, flight: Flight, dt: float, interrupt: Interrupt 
     while not flight.finished:
         states = link.pump(timeout=0.02)
         if last_usec < 0 and not states and mono() - started > NO_ODOMETRY_S:
-            flight.fail(f"no ODOMETRY from the vehicle within {NO_ODOMETRY_S:g} s "
-                        "(is it running with --lockstep? is its ODOMETRY stream on?)")
+            flight.fail(
+                f"no ODOMETRY from the vehicle within {NO_ODOMETRY_S:g} s "
+                "(is it running with --lockstep? is its ODOMETRY stream on?)"
+            )
             break
         if _handle_interrupt(flight, interrupt):
             break

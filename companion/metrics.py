@@ -72,8 +72,15 @@ def _window_start(t_end: float, window: float, dt: float) -> float:
     return t_end - float(window) + 0.5 * dt
 
 
-def steady_state_metrics(t: ArrayLike, att_err_rad: ArrayLike, omega_err_norm: ArrayLike, pos_err_norm: ArrayLike,
-                         tau_norm: ArrayLike | None, window: float, t_end: float | None = None) -> Metrics:
+def steady_state_metrics(
+    t: ArrayLike,
+    att_err_rad: ArrayLike,
+    omega_err_norm: ArrayLike,
+    pos_err_norm: ArrayLike,
+    tau_norm: ArrayLike | None,
+    window: float,
+    t_end: float | None = None,
+) -> Metrics:
     """ARCHITECTURE.md section 8 metrics over the samples with ``t >= t_end - window`` (all arrays (N,)).
 
     The one definition of these metrics: the SITL flight (this module) and the
@@ -92,9 +99,17 @@ def steady_state_metrics(t: ArrayLike, att_err_rad: ArrayLike, omega_err_norm: A
     return _metrics(t, att_err_rad, omega_err_norm, pos_err_norm, tau_norm, window, t_end, None)
 
 
-def _metrics(t: ArrayLike, att_err_rad: ArrayLike, omega_err_norm: ArrayLike, pos_err_norm: ArrayLike,
-             tau_norm: ArrayLike | None, window: float, t_end: float | None, nonfinite: bool | None,
-             dt: float | None = None) -> Metrics:
+def _metrics(
+    t: ArrayLike,
+    att_err_rad: ArrayLike,
+    omega_err_norm: ArrayLike,
+    pos_err_norm: ArrayLike,
+    tau_norm: ArrayLike | None,
+    window: float,
+    t_end: float | None,
+    nonfinite: bool | None,
+    dt: float | None = None,
+) -> Metrics:
     """:func:`steady_state_metrics`, for a collector that holds only the recent samples: ``nonfinite``
     (when not None) replaces the scan of the arrays for a non-finite value, ``dt`` (when not None)
     the median sample interval (both then of the samples not passed)."""
@@ -169,8 +184,9 @@ class MetricsCollector:
         self._t_last = -math.inf
         self._increasing = True  # every t so far above the one before (the window is then a tail)
 
-    def add(self, t: float, att_err_rad: float, omega_err_norm: float, pos_err_norm: float,
-            tau_norm: float = math.nan) -> None:
+    def add(
+        self, t: float, att_err_rad: float, omega_err_norm: float, pos_err_norm: float, tau_norm: float = math.nan
+    ) -> None:
         """One sample at mission time ``t`` (s)."""
         buf = self._buf
         cap = buf.shape[0]
@@ -178,7 +194,7 @@ class MetricsCollector:
         if kept == cap:
             oldest = float(buf[self._start, 0])
             if t - oldest <= self.retain_s:  # the oldest row may still be in a window: grow
-                self._buf = buf = np.concatenate((buf[self._start:], buf[: self._start], np.empty_like(buf)))
+                self._buf = buf = np.concatenate((buf[self._start :], buf[: self._start], np.empty_like(buf)))
                 self._start = 0
                 cap = buf.shape[0]
                 i = kept
@@ -197,8 +213,9 @@ class MetricsCollector:
             self._increasing = False
         self._t_last = t
         isf = math.isfinite
-        if not (isf(att_err_rad) and isf(omega_err_norm) and isf(pos_err_norm)
-                and (isf(tau_norm) or not self.with_torque)):
+        if not (
+            isf(att_err_rad) and isf(omega_err_norm) and isf(pos_err_norm) and (isf(tau_norm) or not self.with_torque)
+        ):
             self._nonfinite = True
         self.n += 1
 
@@ -228,8 +245,12 @@ class MetricsCollector:
         only what is kept: a warning says so, and ``window_s`` is the span kept.
         """
         if self.dropped and window > self.retain_s:
-            warnings.warn(f"MetricsCollector keeps only the last {self.retain_s:g} s of samples; "
-                          f"the metrics cover those, not {window:g} s", RuntimeWarning, stacklevel=2)
+            warnings.warn(
+                f"MetricsCollector keeps only the last {self.retain_s:g} s of samples; "
+                f"the metrics cover those, not {window:g} s",
+                RuntimeWarning,
+                stacklevel=2,
+            )
             window = self.retain_s
         if not window > 0:
             raise ValueError(f"metrics window (s): must be > 0, got {window!r}")
@@ -242,5 +263,6 @@ class MetricsCollector:
             first = int(np.searchsorted(t, _window_start(float(t[-1]), window, dt), side="left"))
             first = min(first, self._kept - 1)
         d = self._rows(first)
-        return _metrics(d[:, 0], d[:, 1], d[:, 2], d[:, 3], d[:, 4] if self.with_torque else None, window,
-                        None, self._nonfinite, dt)
+        return _metrics(
+            d[:, 0], d[:, 1], d[:, 2], d[:, 3], d[:, 4] if self.with_torque else None, window, None, self._nonfinite, dt
+        )

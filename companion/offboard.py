@@ -68,8 +68,12 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
 
 
 class OffboardAttitudeStream:
@@ -86,9 +90,16 @@ class OffboardAttitudeStream:
             refusal and loss (default: stderr).
     """
 
-    def __init__(self, url: str, rate_hz: float = 50.0, connect_timeout: float = 10.0,
-                 heartbeat_timeout: float = 3.0, state_rate_hz: float = 50.0, hover_thrust: float = 0.5,
-                 on_message: Callable[[str, bool], None] | None = None) -> None:
+    def __init__(
+        self,
+        url: str,
+        rate_hz: float = 50.0,
+        connect_timeout: float = 10.0,
+        heartbeat_timeout: float = 3.0,
+        state_rate_hz: float = 50.0,
+        hover_thrust: float = 0.5,
+        on_message: Callable[[str, bool], None] | None = None,
+    ) -> None:
         if not (math.isfinite(rate_hz) and 2.0 < rate_hz <= 1000.0):
             raise ValueError(f"rate_hz: PX4 needs a stream above 2 Hz (and we stop at 1000), got {rate_hz!r}")
         self.url = url
@@ -142,7 +153,7 @@ class OffboardAttitudeStream:
             self.link.close()
             self.link = None
 
-    def __enter__(self) -> "OffboardAttitudeStream":
+    def __enter__(self) -> OffboardAttitudeStream:
         self.connect()
         return self
 
@@ -231,8 +242,10 @@ class OffboardAttitudeStream:
                 return
             if time.monotonic() > deadline:
                 now = v.mode_name + (", armed" if v.armed else ", disarmed") if v is not None else "nothing"
-                raise OffboardError(f"the vehicle accepted the command but its heartbeat does not show {what} "
-                                    f"after {timeout:g} s (it shows {now})")
+                raise OffboardError(
+                    f"the vehicle accepted the command but its heartbeat does not show {what} "
+                    f"after {timeout:g} s (it shows {now})"
+                )
             time.sleep(0.02)
 
     def disarm(self, timeout: float = 5.0, force: bool = False) -> None:
@@ -265,7 +278,9 @@ class OffboardAttitudeStream:
             self.link.command_long(command, params)
             tries += 1
             with self._ack_cond:
-                self._ack_cond.wait_for(lambda: command in self._acks, timeout=min(1.0, max(0.0, deadline - time.monotonic())))
+                self._ack_cond.wait_for(
+                    lambda: command in self._acks, timeout=min(1.0, max(0.0, deadline - time.monotonic()))
+                )
                 result = self._acks.pop(command, None)
             if result == MAV_RESULT_ACCEPTED:
                 return

@@ -42,10 +42,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mixer.airframe import Airframe
-from geopid.px4.thrust_mapping import hover_thrust as airframe_hover_thrust
-
 from companion.safety import all_finite, clip01
+from geopid.px4.thrust_mapping import hover_thrust as airframe_hover_thrust
+from mixer.airframe import Airframe
 
 Array = NDArray[np.float64]
 
@@ -61,7 +60,7 @@ class OutputMode(str, enum.Enum):
     RATES = "rates"
 
     @classmethod
-    def parse(cls, text: str) -> "OutputMode":
+    def parse(cls, text: str) -> OutputMode:
         try:
             return cls(str(text).lower())
         except ValueError:
@@ -162,12 +161,15 @@ class GeometricRateLaw:
         rate_max: (3,) rate limits (rad/s).
     """
 
-    def __init__(self, k_R: tuple[float, float, float] = PX4_ATTITUDE_P,
-                 rate_max: tuple[float, float, float] = PX4_RATE_MAX) -> None:
+    def __init__(
+        self, k_R: tuple[float, float, float] = PX4_ATTITUDE_P, rate_max: tuple[float, float, float] = PX4_RATE_MAX
+    ) -> None:
         self.k_R = np.asarray(k_R, dtype=float)
         self.rate_max = np.asarray(rate_max, dtype=float)
         if self.k_R.shape != (3,) or np.any(self.k_R <= 0) or self.rate_max.shape != (3,) or np.any(self.rate_max <= 0):
-            raise ValueError(f"GeometricRateLaw: gains and limits must be 3 positive numbers, got {k_R!r}, {rate_max!r}")
+            raise ValueError(
+                f"GeometricRateLaw: gains and limits must be 3 positive numbers, got {k_R!r}, {rate_max!r}"
+            )
 
     def update(self, R: Array, R_d: Array, Omega_d: Array) -> tuple[Array, bool]:
         """Rate set-point (3,) rad/s body FRD, and whether a rate limit acted."""

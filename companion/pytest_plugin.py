@@ -104,16 +104,28 @@ class CompanionRun:
         log_path: its stderr; out_path: its stdout.
     """
 
-    def __init__(self, args: list[str], out_path: Path, log_path: Path, report_path: Path | None,
-                 env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        args: list[str],
+        out_path: Path,
+        log_path: Path,
+        report_path: Path | None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.args = args
         self.out_path = out_path
         self.log_path = log_path
         self.report_path = report_path
         self._out = open(out_path, "wb")
         self._err = open(log_path, "wb")
-        self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=self._out, stderr=self._err,
-                                     env={**os.environ, **(env or {})}, preexec_fn=_child_setup)
+        self.proc = subprocess.Popen(
+            args,
+            stdin=subprocess.DEVNULL,
+            stdout=self._out,
+            stderr=self._err,
+            env={**os.environ, **(env or {})},
+            preexec_fn=_child_setup,
+        )
         self.started = time.monotonic()
 
     def wait(self, timeout: float) -> int:
@@ -122,7 +134,9 @@ class CompanionRun:
             return self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.stop()
-            raise TimeoutError(f"companion did not finish within {timeout:g} s: {' '.join(self.args)}\n{self.stderr()[-3000:]}") from None
+            raise TimeoutError(
+                f"companion did not finish within {timeout:g} s: {' '.join(self.args)}\n{self.stderr()[-3000:]}"
+            ) from None
 
     @property
     def alive(self) -> bool:
@@ -154,16 +168,27 @@ class CompanionRun:
 
 
 @pytest.fixture
-def sitl_vehicle(_sitl_pool: _InstancePool, tmp_path: Path, request: pytest.FixtureRequest
-                 ) -> Iterator[Callable[..., VehicleProcess]]:
+def sitl_vehicle(
+    _sitl_pool: _InstancePool, tmp_path: Path, request: pytest.FixtureRequest
+) -> Iterator[Callable[..., VehicleProcess]]:
     """Factory: start a bundled vehicle (``sim-bridge``) on a free instance; stopped at teardown."""
     started: list[VehicleProcess] = []
 
-    def start(scenario: str | None = None, lockstep: bool = False, extra_args: Sequence[str] = (),
-              instance: int | None = None, ready_timeout: float = 20.0) -> VehicleProcess:
+    def start(
+        scenario: str | None = None,
+        lockstep: bool = False,
+        extra_args: Sequence[str] = (),
+        instance: int | None = None,
+        ready_timeout: float = 20.0,
+    ) -> VehicleProcess:
         i = _sitl_pool.take() if instance is None else int(instance)
-        v = VehicleProcess(i, scenario=scenario, lockstep=lockstep, extra_args=extra_args,
-                           log_path=tmp_path / f"sim-bridge-{i}-{len(started)}.log")
+        v = VehicleProcess(
+            i,
+            scenario=scenario,
+            lockstep=lockstep,
+            extra_args=extra_args,
+            log_path=tmp_path / f"sim-bridge-{i}-{len(started)}.log",
+        )
         started.append(v)
         v.start()
         v.wait_ready(ready_timeout)
@@ -185,8 +210,9 @@ def sitl_companion(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[C
     """
     runs: list[CompanionRun] = []
 
-    def start(vehicle: VehicleProcess | str, subcommand: str = "fly", *args: str,
-              env: dict[str, str] | None = None) -> CompanionRun:
+    def start(
+        vehicle: VehicleProcess | str, subcommand: str = "fly", *args: str, env: dict[str, str] | None = None
+    ) -> CompanionRun:
         url = vehicle if isinstance(vehicle, str) else vehicle.url
         n = len(runs)
         cmd = _companion_command() + [subcommand, "--url", url]

@@ -88,9 +88,11 @@ def format_table(summary: dict[str, Any]) -> str:
         ("torque |tau| mean / max", f"{_fmt(s.get('tau_mean'), 'N m')} / {_fmt(s.get('tau_max'), 'N m')}"),
         ("diverged", _fmt(s.get("diverged"))),
         ("loop rate", _fmt(s.get("loop_hz"), "Hz")),
-        ("loop jitter p50 / p99 / max",
-         f"{_fmt(s.get('timing', {}).get('jitter_p50_ms'), 'ms', 3)} / {_fmt(s.get('jitter_p99_ms'), 'ms', 3)} / "
-         f"{_fmt(s.get('timing', {}).get('jitter_max_ms'), 'ms', 3)}"),
+        (
+            "loop jitter p50 / p99 / max",
+            f"{_fmt(s.get('timing', {}).get('jitter_p50_ms'), 'ms', 3)} / {_fmt(s.get('jitter_p99_ms'), 'ms', 3)} / "
+            f"{_fmt(s.get('timing', {}).get('jitter_max_ms'), 'ms', 3)}",
+        ),
         ("missed deadlines", _fmt(s.get("missed_deadlines"))),
         ("step time p99", _fmt(s.get("timing", {}).get("step_p99_ms"), "ms", 3)),
     ]
@@ -102,8 +104,13 @@ def format_table(summary: dict[str, Any]) -> str:
         rows.append(("lost", "the vehicle" if s["lost"] == "vehicle" else "its state stream (vehicle still heard)"))
     if "rejected" in s:
         rej = s.get("rejected") or {}
-        rows.append(("rejected input", f"{sum(rej.values())}" + (
-            " (" + ", ".join(f"{n} {k}" for k, n in sorted(rej.items())) + ")" if rej else "")))
+        rows.append(
+            (
+                "rejected input",
+                f"{sum(rej.values())}"
+                + (" (" + ", ".join(f"{n} {k}" for k, n in sorted(rej.items())) + ")" if rej else ""),
+            )
+        )
     if s.get("vehicle_texts_not_shown"):
         rows.append(("vehicle messages not shown", f"{s['vehicle_texts_not_shown']} (rate limit)"))
     rec = s.get("recording")

@@ -195,8 +195,9 @@ class AuthorityMonitor:
         self._prev = None
         self._window.clear()
 
-    def update(self, t: float, velocity: Any, R: Any, attitude_error: float, thrust_n: float,
-               saturated: bool, airborne: bool) -> AuthorityLoss | None:
+    def update(
+        self, t: float, velocity: Any, R: Any, attitude_error: float, thrust_n: float, saturated: bool, airborne: bool
+    ) -> AuthorityLoss | None:
         """One control step at vehicle time ``t`` (s).
 
         Args:
@@ -240,14 +241,18 @@ class AuthorityMonitor:
         excess = dthrust >= c.excess_fraction * self.weight
         why = []
         if mismatch:
-            why.append(f"thrust {'excess' if dthrust > 0 else 'deficit'} {abs(dthrust):.1f} N "
-                       f"({100 * abs(dthrust) / self.weight:.0f} % of the weight)")
+            why.append(
+                f"thrust {'excess' if dthrust > 0 else 'deficit'} {abs(dthrust):.1f} N "
+                f"({100 * abs(dthrust) / self.weight:.0f} % of the weight)"
+            )
         if growing:
             why.append(f"attitude error {att0:.1f} -> {att1:.1f} deg")
         action = "terminate" if excess else "land"
-        reason = (f"loss of control authority at t = {t:.3f} s: allocator saturated on {100 * sat:.0f} % of the last "
-                  f"{c.window_s:g} s, {', '.join(why)}; "
-                  + ("a rotor stuck high: flight termination" if excess else "landing (MAV_CMD_NAV_LAND)"))
+        reason = (
+            f"loss of control authority at t = {t:.3f} s: allocator saturated on {100 * sat:.0f} % of the last "
+            f"{c.window_s:g} s, {', '.join(why)}; "
+            + ("a rotor stuck high: flight termination" if excess else "landing (MAV_CMD_NAV_LAND)")
+        )
         self.detected = AuthorityLoss(t, action, reason, att1, dthrust, sat)
         return self.detected
 

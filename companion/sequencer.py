@@ -208,9 +208,14 @@ class Sequencer:
         log: called with one-line progress messages (phase changes, refusals).
     """
 
-    def __init__(self, mission: Reference, config: SequencerConfig | None = None,
-                 start_offset: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw_offset: float = 0.0,
-                 log: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self,
+        mission: Reference,
+        config: SequencerConfig | None = None,
+        start_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        yaw_offset: float = 0.0,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
         self.mission = mission
         self.config = config or SequencerConfig()
         r0 = mission.sample(0.0)
@@ -309,8 +314,16 @@ class Sequencer:
                     self._enter(Phase.ARM, now)
                     commands.append(self._send(Command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm"), now))
                 else:
-                    commands.append(self._send(Command(
-                        MAV_CMD_DO_SET_MODE, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD), "OFFBOARD mode"), now))
+                    commands.append(
+                        self._send(
+                            Command(
+                                MAV_CMD_DO_SET_MODE,
+                                (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD),
+                                "OFFBOARD mode",
+                            ),
+                            now,
+                        )
+                    )
         elif ph == Phase.OFFBOARD:
             if MAV_CMD_DO_SET_MODE in self._acked or vehicle.offboard:
                 self._log("vehicle in OFFBOARD")
@@ -342,7 +355,9 @@ class Sequencer:
             waited = now - self.phase_since
             if (self._ok_since is not None and now - self._ok_since >= c.settle_hold_s) or waited > c.settle_timeout_s:
                 if waited > c.settle_timeout_s:
-                    self.warnings.append(f"not at rest at the initial condition after {c.settle_timeout_s:g} s; mission started anyway")
+                    self.warnings.append(
+                        f"not at rest at the initial condition after {c.settle_timeout_s:g} s; mission started anyway"
+                    )
                     self._log(self.warnings[-1])
                 self._enter(Phase.MISSION, now)
                 self.mission_t0 = now
@@ -365,8 +380,10 @@ class Sequencer:
                 self._enter(Phase.DISARM, now)
                 commands.append(self._send(Command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "disarm"), now))
             elif now > self._segment.end + c.land_timeout_s:
-                self.fail(f"not landed {c.land_timeout_s:g} s after the planned "
-                          f"{self._segment.end - self.phase_since:.0f} s descent")
+                self.fail(
+                    f"not landed {c.land_timeout_s:g} s after the planned "
+                    f"{self._segment.end - self.phase_since:.0f} s descent"
+                )
         elif ph == Phase.DISARM:
             if MAV_CMD_COMPONENT_ARM_DISARM in self._acked or (vehicle.armed is False and now > self.phase_since):
                 self._log("vehicle disarmed")
@@ -385,7 +402,9 @@ class Sequencer:
         if ph == Phase.MISSION:
             assert self.mission_t0 is not None
             tm = now - self.mission_t0
-            return Plan(ph, self.mission.sample(tm), tm, tuple(commands), reset, reset_reference=(now == self.mission_t0))
+            return Plan(
+                ph, self.mission.sample(tm), tm, tuple(commands), reset, reset_reference=(now == self.mission_t0)
+            )
         if ph in (Phase.TAKEOFF, Phase.SETTLE, Phase.LAND) and self._segment is not None:
             return Plan(ph, self._segment.sample(now), None, tuple(commands), reset)
         return Plan(ph, None, None, tuple(commands), reset)
@@ -454,9 +473,11 @@ class Sequencer:
 
     def _at_rest(self, s: StateEstimate) -> bool:
         c = self.config
-        return (float(np.linalg.norm(s.position - self.start_position)) < c.settle_pos_m
-                and float(np.linalg.norm(s.velocity)) < c.settle_vel
-                and float(np.linalg.norm(s.omega)) < c.settle_rate)
+        return (
+            float(np.linalg.norm(s.position - self.start_position)) < c.settle_pos_m
+            and float(np.linalg.norm(s.velocity)) < c.settle_vel
+            and float(np.linalg.norm(s.omega)) < c.settle_rate
+        )
 
     def _landed(self, s: StateEstimate | None, v: VehicleView, now: float) -> bool:
         if v.landed is not None:
@@ -464,12 +485,16 @@ class Sequencer:
         if s is None:
             return False
         # No landed state from the vehicle: on the ground when it cannot descend any more.
-        return (float(s.position[2]) > self._ground_z - 0.15 and abs(float(s.velocity[2])) < 0.1
-                and self._segment is not None and now > self._segment.t0 + 1.0)
+        return (
+            float(s.position[2]) > self._ground_z - 0.15
+            and abs(float(s.velocity[2])) < 0.1
+            and self._segment is not None
+            and now > self._segment.t0 + 1.0
+        )
 
     @property
     def ground_z(self) -> float:
         return self._ground_z
 
 
-__all__ = ["Command", "FLYING_PHASES", "Phase", "Plan", "Sequencer", "SequencerConfig", "VehicleView"]
+__all__ = ["FLYING_PHASES", "Command", "Phase", "Plan", "Sequencer", "SequencerConfig", "VehicleView"]

@@ -42,8 +42,8 @@ from companion.report import print_table, write_json
 from companion.safety import SafetyConfig, SafetyMonitor
 from companion.sequencer import Phase, SequencerConfig
 from companion.urls import DEFAULT_URL
-from mixer.airframe import Airframe, AirframeError, default_airframe, load_airframe
 from geopid.scenario import Scenario, load_scenario
+from mixer.airframe import Airframe, AirframeError, resolve_airframe
 
 EXIT_OK = 0
 EXIT_FLIGHT_FAILED = 1
@@ -110,11 +110,8 @@ class FlyOptions:
 
 def scenario_airframe(sc: Scenario) -> Airframe:
     """The airframe named by ``plant.airframe`` (bundled name or TOML path)."""
-    name = sc.plant.airframe
     try:
-        if "/" in name or name.endswith(".toml"):
-            return load_airframe(name)
-        return default_airframe(name)
+        return resolve_airframe(sc.plant.airframe)
     except AirframeError as exc:
         raise SessionError(f"plant.airframe: {exc}") from None
 
@@ -181,7 +178,9 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
         if result is None:
             raise SessionError(
                 f"the vehicle did not answer SET_MESSAGE_INTERVAL for {name} within {STREAM_SETUP_BUDGET_S:g} s"
-                f"{'' if lockstep else ' and does not stream it'}{link.signing_hint()}", EXIT_LINK_LOST)
+                f"{'' if lockstep else ' and does not stream it'}{link.signing_hint()}",
+                EXIT_LINK_LOST,
+            )
         if result != 0 and name == "ODOMETRY" and lockstep:
             raise SessionError("the vehicle refused the ODOMETRY interval needed for lockstep", EXIT_FLIGHT_FAILED)
     if lockstep:
@@ -208,14 +207,22 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
 # and a receive and a decode here: switched off (interval -1, as PX4 clients such as MAVROS/MAVSDK do)
 # once the state streams are set up, before the first stamped set-point (sim time still 0).
 LOCKSTEP_UNUSED_STREAMS = (
-    "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "HIGHRES_IMU",
-    "HOME_POSITION", "BATTERY_STATUS", "ACTUATOR_OUTPUT_STATUS",
+    "ATTITUDE",
+    "ATTITUDE_QUATERNION",
+    "LOCAL_POSITION_NED",
+    "GLOBAL_POSITION_INT",
+    "GPS_RAW_INT",
+    "HIGHRES_IMU",
+    "HOME_POSITION",
+    "BATTERY_STATUS",
+    "ACTUATOR_OUTPUT_STATUS",
 )
 STREAMS_OFF_BUDGET_S = 1.0  # wall s to wait for their ACKs (best effort: a vehicle may refuse or drop some)
 
 
-def streams_off(link: MavLink, streams: Sequence[str], events: list[Any],
-                budget_s: float = STREAMS_OFF_BUDGET_S) -> int:
+def streams_off(
+    link: MavLink, streams: Sequence[str], events: list[Any], budget_s: float = STREAMS_OFF_BUDGET_S
+) -> int:
     """``SET_MESSAGE_INTERVAL`` -1 for each message name; returns how many were ACKed ACCEPTED.
 
     Sent together, then their ACKs awaited for at most ``budget_s`` (s, wall); other
@@ -247,8 +254,9 @@ def stream_arriving(link: MavLink, msg_id: int, hz: float) -> bool:
     return STREAM_RATE_TOLERANCE * hz <= rate <= hz / STREAM_RATE_TOLERANCE
 
 
-def _request_stream(link: MavLink, name: str, hz: float, lockstep: bool, reader_running: bool,
-                    events: list[Any]) -> int | None:
+def _request_stream(
+    link: MavLink, name: str, hz: float, lockstep: bool, reader_running: bool, events: list[Any]
+) -> int | None:
     """Ask for stream ``name`` at ``hz`` until answered (module docstring, C7).
 
     Returns the ACK's ``MAV_RESULT``, :data:`STREAM_ARRIVING` when (real time only)
@@ -315,10 +323,17 @@ def open_recorder(spec: str, recording_id: str | None, airframe: Airframe) -> An
     return FlightRecorder(sink, recording_id=recording_id, role="companion", airframe=airframe)
 
 
-def fly_mission(link: MavLink, sc: Scenario, airframe: Airframe, opts: FlyOptions,
-                interrupt: Interrupt | None = None, recorder: Any | None = None,
-                reader_running: bool = False, on_tick: Callable[[TickOutput], None] | None = None,
-                on_flight: Callable[[Flight], None] | None = None) -> dict[str, Any]:
+def fly_mission(
+    link: MavLink,
+    sc: Scenario,
+    airframe: Airframe,
+    opts: FlyOptions,
+    interrupt: Interrupt | None = None,
+    recorder: Any | None = None,
+    reader_running: bool = False,
+    on_tick: Callable[[TickOutput], None] | None = None,
+    on_flight: Callable[[Flight], None] | None = None,
+) -> dict[str, Any]:
     """Fly one mission on an open link; returns the summary dict (``exit_code`` in it).
 
     ``on_flight`` is called with the :class:`Flight` before the loop starts, ``on_tick``
@@ -334,8 +349,17 @@ def fly_mission(link: MavLink, sc: Scenario, airframe: Airframe, opts: FlyOption
         raise SessionError("lockstep needs the socket to itself (no reader thread)")
     rejected_before = link.rejected_counts()
     events = setup_streams(link, rate, opts.lockstep, reader_running=reader_running)
-    flight = Flight(sc, airframe, opts.mode, dt, seq_cfg, SafetyMonitor(opts.safety, lockstep=opts.lockstep),
-                    hover_thrust=opts.hover_thrust, recorder=recorder, vehicle_recorded=not opts.rerun_state)
+    flight = Flight(
+        sc,
+        airframe,
+        opts.mode,
+        dt,
+        seq_cfg,
+        SafetyMonitor(opts.safety, lockstep=opts.lockstep),
+        hover_thrust=opts.hover_thrust,
+        recorder=recorder,
+        vehicle_recorded=not opts.rerun_state,
+    )
     for ev in events:
         flight.handle_event(ev)
     if on_flight is not None:
@@ -352,8 +376,9 @@ def fly_mission(link: MavLink, sc: Scenario, airframe: Airframe, opts: FlyOption
         stats = run_realtime(link, flight, rate, interrupt, on_tick=on_tick)
     result = flight.finish(interrupted=bool(interrupt and interrupt.count))
     now_rejected = link.rejected_counts()
-    result.rejected = {k: v - rejected_before.get(k, 0) for k, v in now_rejected.items()
-                       if v > rejected_before.get(k, 0)}
+    result.rejected = {
+        k: v - rejected_before.get(k, 0) for k, v in now_rejected.items() if v > rejected_before.get(k, 0)
+    }
     if not result.ok and result.error:
         console.error(result.error)
     return summarize(flight, stats, opts, sc, rate, duration, link, recorder)
@@ -391,8 +416,16 @@ def recording_summary(recorder: Any | None, other_files: tuple[str | Path, ...] 
     }
 
 
-def summarize(flight: Flight, stats: LoopStats, opts: FlyOptions, sc: Scenario, rate: float,
-              duration: float, link: MavLink, recorder: Any | None = None) -> dict[str, Any]:
+def summarize(
+    flight: Flight,
+    stats: LoopStats,
+    opts: FlyOptions,
+    sc: Scenario,
+    rate: float,
+    duration: float,
+    link: MavLink,
+    recorder: Any | None = None,
+) -> dict[str, Any]:
     """The summary dict of :mod:`companion.report`."""
     r = flight.result
     m = flight.mission_metrics()
@@ -474,6 +507,18 @@ def fly(opts: FlyOptions, interrupt: Interrupt | None = None, recorder: Any | No
 
 
 __all__ = [
-    "EXIT_FLIGHT_FAILED", "EXIT_INTERRUPTED", "EXIT_LINK_LOST", "EXIT_OK", "EXIT_USAGE", "FlyOptions",
-    "LinkError", "Phase", "SessionError", "connect", "fly", "fly_mission", "load_setup", "send_setpoint",
+    "EXIT_FLIGHT_FAILED",
+    "EXIT_INTERRUPTED",
+    "EXIT_LINK_LOST",
+    "EXIT_OK",
+    "EXIT_USAGE",
+    "FlyOptions",
+    "LinkError",
+    "Phase",
+    "SessionError",
+    "connect",
+    "fly",
+    "fly_mission",
+    "load_setup",
+    "send_setpoint",
 ]

@@ -131,9 +131,15 @@ class VehicleProcess:
         env: extra environment variables.
     """
 
-    def __init__(self, instance: int, scenario: str | None = None, lockstep: bool = False,
-                 extra_args: Sequence[str] = (), log_path: str | Path | None = None,
-                 env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        instance: int,
+        scenario: str | None = None,
+        lockstep: bool = False,
+        extra_args: Sequence[str] = (),
+        log_path: str | Path | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.instance = int(instance)
         self.args = sim_bridge_command() + ["--instance", str(self.instance)]
         if scenario is not None:
@@ -151,13 +157,17 @@ class VehicleProcess:
         """The URL the companion listens on for this vehicle (loopback)."""
         return sitl_url(self.instance)
 
-    def start(self) -> "VehicleProcess":
+    def start(self) -> VehicleProcess:
         if self.log_path is not None:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
             self._log = open(self.log_path, "wb")
         self.proc = subprocess.Popen(
-            self.args, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT if self._log else None,
-            env=self.env, preexec_fn=_child_setup,
+            self.args,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT if self._log else None,
+            env=self.env,
+            preexec_fn=_child_setup,
         )
         return self
 
@@ -175,7 +185,9 @@ class VehicleProcess:
             if not port_free("udp", port):
                 return
             time.sleep(0.02)
-        raise RuntimeError(f"sim-bridge instance {self.instance} did not bind UDP {port} within {timeout:g} s{self._tail()}")
+        raise RuntimeError(
+            f"sim-bridge instance {self.instance} did not bind UDP {port} within {timeout:g} s{self._tail()}"
+        )
 
     @property
     def returncode(self) -> int | None:
@@ -200,7 +212,7 @@ class VehicleProcess:
             self._log = None
         return None if p is None else p.returncode
 
-    def __enter__(self) -> "VehicleProcess":
+    def __enter__(self) -> VehicleProcess:
         return self.start() if self.proc is None else self
 
     def __exit__(self, *exc: object) -> None:

@@ -72,8 +72,10 @@ class StateEstimate:
             return all(isf(x) for x in xs)
         except TypeError:  # not a flat float array
             return bool(
-                np.all(np.isfinite(self.position)) and np.all(np.isfinite(self.velocity))
-                and np.all(np.isfinite(self.q)) and np.all(np.isfinite(self.omega))
+                np.all(np.isfinite(self.position))
+                and np.all(np.isfinite(self.velocity))
+                and np.all(np.isfinite(self.q))
+                and np.all(np.isfinite(self.omega))
             )
 
     @property
@@ -82,13 +84,19 @@ class StateEstimate:
         return math.atan2(float(self.R[1, 0]), float(self.R[0, 0]))
 
 
-def make_state(t: float, position: Array, velocity: Array, q: Array, omega: Array,
-               received: float, source: str = "odometry") -> StateEstimate:
+def make_state(
+    t: float, position: Array, velocity: Array, q: Array, omega: Array, received: float, source: str = "odometry"
+) -> StateEstimate:
     """Build a :class:`StateEstimate`, normalising ``q`` and computing ``R``."""
     qn = quat_normalize(np.asarray(q, dtype=float))
     return StateEstimate(
-        t=float(t), position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
-        q=qn, R=matrix_from_quat(qn), omega=np.asarray(omega, dtype=float), received=float(received),
+        t=float(t),
+        position=np.asarray(position, dtype=float),
+        velocity=np.asarray(velocity, dtype=float),
+        q=qn,
+        R=matrix_from_quat(qn),
+        omega=np.asarray(omega, dtype=float),
+        received=float(received),
         source=source,
     )
 

@@ -77,9 +77,14 @@ class LinkUrl:
 
 _HOST_PORT = re.compile(r"^(?P<host>\[[^\]]*\]|[^:\s]*):(?P<port>[^:\s]*)$")
 _SCHEMES = {
-    "udpin": "udpin", "udp": "udpin", "udpout": "udpout",
-    "tcpout": "tcpout", "tcp": "tcpout", "tcpin": "tcpin",
-    "serial": "serial", "serial_flowcontrol": "serial",
+    "udpin": "udpin",
+    "udp": "udpin",
+    "udpout": "udpout",
+    "tcpout": "tcpout",
+    "tcp": "tcpout",
+    "tcpin": "tcpin",
+    "serial": "serial",
+    "serial_flowcontrol": "serial",
 }
 _PYMAVLINK_PREFIX = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcp": "tcpout", "tcpin": "tcpin"}
 

@@ -35,8 +35,10 @@ if TYPE_CHECKING:
 T = TypeVar("T")
 
 #: What a ``--signing-key`` file may hold; each program adds what it does with the key.
-SIGNING_KEY_FILE_HELP = ("MAVLink 2 signing key file (64 hex digits, or PX4's 40-byte mavlink-signing-key.bin; "
-                         "'python -m geopid.mavlink.signing keygen PATH' writes one)")
+SIGNING_KEY_FILE_HELP = (
+    "MAVLink 2 signing key file (64 hex digits, or PX4's 40-byte mavlink-signing-key.bin; "
+    "'python -m geopid.mavlink.signing keygen PATH' writes one)"
+)
 
 
 def did_you_mean(message: str, option_strings: Sequence[str]) -> str:
@@ -84,7 +86,7 @@ class HintingParser(argparse.ArgumentParser):
         """The option strings an unknown option is compared with."""
         return [o for a in self._actions for o in a.option_strings if o.startswith("--")]
 
-    def error(self, message: str) -> NoReturn:  # noqa: D102
+    def error(self, message: str) -> NoReturn:
         self.print_usage(sys.stderr)
         print(f"{self.error_prog or self.prog}: error: {did_you_mean(message, self.hint_options())}", file=sys.stderr)
         raise SystemExit(self.exit_code)
@@ -101,8 +103,13 @@ def positive_float(text: str) -> float:
     return x
 
 
-def checked_option(option: str, parse: Callable[[str], T], text: str, error: Callable[[str], Exception],
-                   catch: type[Exception] | tuple[type[Exception], ...] = ValueError) -> T:
+def checked_option(
+    option: str,
+    parse: Callable[[str], T],
+    text: str,
+    error: Callable[[str], Exception],
+    catch: type[Exception] | tuple[type[Exception], ...] = ValueError,
+) -> T:
     """``parse(text)``; an exception of ``catch`` from it is raised as ``error("OPTION: why")``, without a traceback."""
     try:
         return parse(text)
@@ -115,8 +122,9 @@ def add_signing_key_option(parser: argparse.ArgumentParser, effect: str) -> None
     parser.add_argument("--signing-key", default=None, metavar="PATH", help=f"{SIGNING_KEY_FILE_HELP}: {effect}")
 
 
-def load_signing_key(path: str | None, error: Callable[[str], Exception],
-                     warn: Callable[[str], None]) -> SigningKey | None:
+def load_signing_key(
+    path: str | None, error: Callable[[str], Exception], warn: Callable[[str], None]
+) -> SigningKey | None:
     """The ``--signing-key`` file, validated by :func:`geopid.mavlink.signing.load_key`; None without the option.
 
     A file it refuses raises ``error("--signing-key: why")``; each of its warnings (e.g. a

@@ -15,6 +15,8 @@ from mixer.airframe import (
     default_airframe,
     default_airframe_path,
     load_airframe,
+    resolve_airframe,
+    resolve_airframe_path,
 )
 from mixer.allocation import AIRMODES, AllocationResult, Allocator
 from mixer.effectiveness import effectiveness_matrix
@@ -33,5 +35,7 @@ __all__ = [
     "default_airframe_path",
     "effectiveness_matrix",
     "load_airframe",
+    "resolve_airframe",
+    "resolve_airframe_path",
     "thrust_to_command",
 ]

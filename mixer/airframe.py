@@ -76,8 +76,16 @@ class Airframe:
         object.__setattr__(self, "inertia", j)
 
     def _key(self) -> tuple[Any, ...]:
-        return (self.name, self.mass, self.inertia.shape, self.inertia.tobytes(), self.rotors,
-                self.thr_mdl_fac, self.motor_time_constant, self.gravity)
+        return (
+            self.name,
+            self.mass,
+            self.inertia.shape,
+            self.inertia.tobytes(),
+            self.rotors,
+            self.thr_mdl_fac,
+            self.motor_time_constant,
+            self.gravity,
+        )
 
     # Written out: the generated ones compare/hash the ndarray field, which
     # raises ("truth value of an array is ambiguous" / "unhashable").
@@ -207,7 +215,9 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<memory>") -> Airfra
         raise AirframeError("inertia (kg m^2): must be symmetric positive definite")
     rotors_raw = data["rotor"]
     if not isinstance(rotors_raw, list) or len(rotors_raw) < 4:
-        raise AirframeError(f"rotor: at least 4 [[rotor]] tables are needed, got {len(rotors_raw) if isinstance(rotors_raw, list) else rotors_raw!r}")
+        raise AirframeError(
+            f"rotor: at least 4 [[rotor]] tables are needed, got {len(rotors_raw) if isinstance(rotors_raw, list) else rotors_raw!r}"
+        )
     rotors = []
     for i, rd in enumerate(rotors_raw):
         if not isinstance(rd, dict):
@@ -234,8 +244,14 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<memory>") -> Airfra
     tau_m = _positive(data.get("motor_time_constant", 0.0), "motor_time_constant (s)", allow_zero=True)
     g = _positive(data.get("gravity", 9.81), "gravity (m/s^2)")
     frame = Airframe(
-        name=str(data["name"]), mass=mass, inertia=j, rotors=tuple(rotors), thr_mdl_fac=fac,
-        motor_time_constant=tau_m, gravity=g, source=source,
+        name=str(data["name"]),
+        mass=mass,
+        inertia=j,
+        rotors=tuple(rotors),
+        thr_mdl_fac=fac,
+        motor_time_constant=tau_m,
+        gravity=g,
+        source=source,
     )
     # Geometry check: the rotors must be able to produce every torque and the
     # collective thrust, i.e. the effectiveness matrix has rank 4 on those rows.
@@ -285,3 +301,28 @@ def default_airframe_path(name: str = "quad_x") -> Path:
 def default_airframe(name: str = "quad_x") -> Airframe:
     """The bundled airframe ``name`` (default: the paper's quadrotor, quad-X)."""
     return load_airframe(default_airframe_path(name))
+
+
+def resolve_airframe_path(name_or_path: str | Path) -> Path:
+    """The file of an airframe given as a bundled name (``quad_x``) or a path to a TOML file.
+
+    The one rule for both programs and the lab: a value with a ``/``, a ``.toml``
+    suffix or naming an existing file is a path; anything else is a bundled name.
+
+    Raises:
+        AirframeError: no bundled airframe of that name (the message lists the bundled ones).
+    """
+    text = str(name_or_path)
+    p = Path(text)
+    if isinstance(name_or_path, Path) or "/" in text or p.suffix == ".toml" or p.exists():
+        return p
+    return default_airframe_path(text)
+
+
+def resolve_airframe(name_or_path: str | Path) -> Airframe:
+    """Load the airframe of :func:`resolve_airframe_path` (a bundled name or a TOML path).
+
+    Raises:
+        AirframeError: unknown name, unreadable file or invalid contents (one-line message).
+    """
+    return load_airframe(resolve_airframe_path(name_or_path))

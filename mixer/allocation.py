@@ -66,10 +66,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from mixer.airframe import Airframe, AirframeError
 from mixer.effectiveness import effectiveness_matrix
-from mixer.thrust_curve import thrust_to_command, thrust_to_command_scalar
+from mixer.thrust_curve import thrust_to_command
 
 Array = NDArray[np.float64]
 
+#: PX4 MC_AIRMODE names, indexed by its value (0 off, 1 roll/pitch, 2 roll/pitch/yaw): the one list.
 AIRMODES = ("off", "rp", "rpy")
 
 # PX4 computeDesaturationGain: entries of a normalised direction below this
@@ -381,7 +382,9 @@ class Allocator:
                 u.append(ui if ui < 1.0 else 1.0)
         return np.array(u)
 
-    def _result(self, t: list[float], demand: tuple[float, float, float], f: float, saturated: bool) -> AllocationResult:
+    def _result(
+        self, t: list[float], demand: tuple[float, float, float], f: float, saturated: bool
+    ) -> AllocationResult:
         t_arr = np.array(t)
         w = self._b4 @ t_arr
         torque = w[:3]

@@ -49,8 +49,10 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not 0.0 < args.hover_thrust < 1.0 or args.altitude <= 0.0 or args.hover_time < 0.0:
-        print("mavsdk_offboard_attitude: error: need 0 < --hover-thrust < 1, --altitude > 0, --hover-time >= 0",
-              file=sys.stderr)
+        print(
+            "mavsdk_offboard_attitude: error: need 0 < --hover-thrust < 1, --altitude > 0, --hover-time >= 0",
+            file=sys.stderr,
+        )
         return 2
     try:
         from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk, MavsdkError

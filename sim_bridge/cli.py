@@ -43,11 +43,8 @@ import signal
 import socket
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
-from mixer.airframe import AirframeError, default_airframe_path, load_airframe
-from geopid.px4.thrust_mapping import hover_thrust
 from geopid.cli import (
     HintingParser,
     add_signing_key_option,
@@ -55,6 +52,9 @@ from geopid.cli import (
     load_signing_key,
     positive_float,
 )
+from geopid.px4.thrust_mapping import hover_thrust
+from mixer.airframe import AirframeError, resolve_airframe
+from mixer.allocation import AIRMODES
 from sim_bridge.geo import DEFAULT_HOME, GeoReference
 from sim_bridge.params import HOVER_THRUST_RANGE, default_table
 from sim_bridge.server import ServerConfig, SimServer
@@ -62,7 +62,6 @@ from sim_bridge.sim import MotorFault, PlantOptions, Simulation
 
 INTEGRATORS = ("paper", "lgvi")
 ACTUATIONS = ("motors", "wrench")
-_AIRMODE = {"off": 0, "rp": 1, "rpy": 2}
 
 
 class UsageError(Exception):
@@ -86,7 +85,8 @@ def _address(text: str) -> str:
     if addr is None:
         raise argparse.ArgumentTypeError(
             f"cannot resolve {text!r}; expected an IPv4 address or host name (e.g. 127.0.0.1, or 0.0.0.0 "
-            "for every interface)")
+            "for every interface)"
+        )
     if addr.version != 4:
         raise argparse.ArgumentTypeError(f"{text!r} is IPv6; expected an IPv4 address (PX4 SITL links are IPv4)")
     return text
@@ -131,7 +131,9 @@ def _motor_fault(text: str) -> tuple[int, str, float]:
     try:
         n = int(n_text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{MOTOR_FAULT_HELP}; got {text!r} (motor {n_text!r} is not a number)") from None
+        raise argparse.ArgumentTypeError(
+            f"{MOTOR_FAULT_HELP}; got {text!r} (motor {n_text!r} is not a number)"
+        ) from None
     if not sep or kind not in FAULT_KINDS:
         raise argparse.ArgumentTypeError(f"{MOTOR_FAULT_HELP}; got {text!r} (kind must be off or full)")
     t = 0.0
@@ -154,48 +156,87 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="Ports: offboard link 14580+N -> 14540+N, GCS link 18570+N -> 14550; sysid N+1, compid 1.",
     )
     p.add_argument("--instance", "-i", type=_instance, default=0, help="PX4 SITL instance number (default 0)")
-    p.add_argument("--bind", type=_address, default="127.0.0.1", metavar="ADDR",
-                   help="local address of both links (default 127.0.0.1; 0.0.0.0 for every interface)")
+    p.add_argument(
+        "--bind",
+        type=_address,
+        default="127.0.0.1",
+        metavar="ADDR",
+        help="local address of both links (default 127.0.0.1; 0.0.0.0 for every interface)",
+    )
     add_signing_key_option(p, "sign everything, ignore unsigned, wrongly signed and replayed messages")
-    p.add_argument("--remote", type=_address, default=None, metavar="ADDR",
-                   help="address to send to before a client speaks (default: the bind address, or 127.0.0.1)")
+    p.add_argument(
+        "--remote",
+        type=_address,
+        default=None,
+        metavar="ADDR",
+        help="address to send to before a client speaks (default: the bind address, or 127.0.0.1)",
+    )
     p.add_argument("--scenario", metavar="NAME|PATH", help="scenario (bundled name or TOML file), e.g. paper-helix")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="scenario override, repeatable (e.g. plant.integrator=\\\"lgvi\\\")")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help='scenario override, repeatable (e.g. plant.integrator=\\"lgvi\\")',
+    )
     p.add_argument("--airframe", metavar="PATH|NAME", help="airframe TOML file or bundled name (default quad_x)")
     p.add_argument("--physics-rate", type=positive_float, metavar="HZ", help="physics rate (default 250)")
     p.add_argument("--motor-lag", type=_non_negative, metavar="S", help="rotor time constant (s), 0 for none")
     p.add_argument("--integrator", choices=INTEGRATORS, help="rotation integrator (default paper)")
-    p.add_argument("--actuation", choices=ACTUATIONS,
-                   help="motors: onboard control through the mixer and rotors; wrench: thrust/torque applied directly")
-    p.add_argument("--motor-fault", type=_motor_fault, action="append", default=[], metavar="N:KIND[@T]",
-                   help="fail motor N (1-based) from simulated time T s (default 0): KIND off (stuck at 0) or full "
-                        "(stuck at 1); repeatable; needs --actuation motors")
+    p.add_argument(
+        "--actuation",
+        choices=ACTUATIONS,
+        help="motors: onboard control through the mixer and rotors; wrench: thrust/torque applied directly",
+    )
+    p.add_argument(
+        "--motor-fault",
+        type=_motor_fault,
+        action="append",
+        default=[],
+        metavar="N:KIND[@T]",
+        help="fail motor N (1-based) from simulated time T s (default 0): KIND off (stuck at 0) or full "
+        "(stuck at 1); repeatable; needs --actuation motors",
+    )
     timing = p.add_mutually_exclusive_group()
     timing.add_argument("--lockstep", action="store_true", help="lockstep protocol (docs/CONTRACTS.md)")
     timing.add_argument("--realtime", action="store_true", help="real time on the wall clock (default)")
-    p.add_argument("--speed", type=positive_float, default=1.0, metavar="X",
-                   help="simulated seconds per wall second (real time and lockstep free run; default 1)")
-    p.add_argument("--lockstep-timeout", type=positive_float, default=1.0, metavar="S",
-                   help="wall seconds without a stamped setpoint before lockstep runs free (default 1)")
-    p.add_argument("--home", type=_home, default=GeoReference(*DEFAULT_HOME), metavar="LAT,LON,ALT",
-                   help="home / origin of the local frame (default PX4 SITL's Zurich home)")
+    p.add_argument(
+        "--speed",
+        type=positive_float,
+        default=1.0,
+        metavar="X",
+        help="simulated seconds per wall second (real time and lockstep free run; default 1)",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=positive_float,
+        default=1.0,
+        metavar="S",
+        help="wall seconds without a stamped setpoint before lockstep runs free (default 1)",
+    )
+    p.add_argument(
+        "--home",
+        type=_home,
+        default=GeoReference(*DEFAULT_HOME),
+        metavar="LAT,LON,ALT",
+        help="home / origin of the local frame (default PX4 SITL's Zurich home)",
+    )
     p.add_argument("--log", metavar="PATH", help="CSV of the vehicle state after every physics step")
-    p.add_argument("--rerun", default="off", metavar="SPEC",
-                   help="flightview sink spec for the ground truth (off, spawn, serve, save:PATH, connect, auto)")
+    p.add_argument(
+        "--rerun",
+        default="off",
+        metavar="SPEC",
+        help="flightview sink spec for the ground truth (off, spawn, serve, save:PATH, connect, auto)",
+    )
     p.add_argument("--recording-id", metavar="ID", help="rerun recording id (shared with the companion)")
-    p.add_argument("--duration", type=positive_float, metavar="S",
-                   help="stop after this much simulated time (s)")
-    p.add_argument("--log-level", default="warning", choices=("debug", "info", "warning", "error"),
-                   help="log level on stderr (default warning)")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="stop after this much simulated time (s)")
+    p.add_argument(
+        "--log-level",
+        default="warning",
+        choices=("debug", "info", "warning", "error"),
+        help="log level on stderr (default warning)",
+    )
     return p
-
-
-def _resolve_airframe(name_or_path: str) -> Path:
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists() or "/" in name_or_path:
-        return p
-    return default_airframe_path(name_or_path)
 
 
 def build_simulation(args: argparse.Namespace) -> Simulation:
@@ -222,7 +263,7 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
         physics_dt = sc.plant.physics_dt
         actuation = sc.plant.actuation
         motor_lag = sc.plant.motor_time_constant
-        airmode = _AIRMODE.get(getattr(sc.control, "airmode", "off"), 0)
+        airmode = AIRMODES.index(sc.control.airmode)  # MC_AIRMODE is the index
         d = sc.disturbance
         if d.kind == "sinusoid":
             disturbance = SinusoidDisturbance(d.constant, d.amplitude, d.omega, d.phase)
@@ -239,30 +280,33 @@ def build_simulation(args: argparse.Namespace) -> Simulation:
     if args.actuation:
         actuation = args.actuation
     try:
-        airframe = load_airframe(_resolve_airframe(airframe_ref))
+        airframe = resolve_airframe(airframe_ref)
     except AirframeError as err:
         raise UsageError(f"--airframe: {err}") from None
     hover = hover_thrust(airframe)
     if not HOVER_THRUST_RANGE[0] <= hover <= HOVER_THRUST_RANGE[1]:
         # PX4 bounds MPC_THR_HOVER to [0.1, 0.8] (mc_pos_control_params.c): outside it the
         # position loop has no thrust margin (or no resolution) left, so refuse the frame.
-        raise UsageError(f"--airframe {airframe_ref}: hover thrust {hover:.2f} of full is outside "
-                         f"{HOVER_THRUST_RANGE[0]:g}..{HOVER_THRUST_RANGE[1]:g} (PX4 MPC_THR_HOVER): "
-                         "check mass (kg) and ct (N)")
+        raise UsageError(
+            f"--airframe {airframe_ref}: hover thrust {hover:.2f} of full is outside "
+            f"{HOVER_THRUST_RANGE[0]:g}..{HOVER_THRUST_RANGE[1]:g} (PX4 MPC_THR_HOVER): "
+            "check mass (kg) and ct (N)"
+        )
     dt_us = int(round(physics_dt * 1e6))
     if dt_us < 100 or dt_us > 100_000:
         raise UsageError(f"physics step {physics_dt * 1e3:g} ms outside 0.1..100 ms (--physics-rate 10..10000 Hz)")
     params = default_table(airframe, args.instance + 1, airmode)
-    opts = PlantOptions(physics_dt_us=dt_us, integrator=integrator, motor_time_constant=motor_lag,
-                        actuation=actuation)  # fmt: skip
+    opts = PlantOptions(physics_dt_us=dt_us, integrator=integrator, motor_time_constant=motor_lag, actuation=actuation)
     try:
         sim = Simulation(airframe, params, opts, disturbance)
     except ValueError as err:
         raise UsageError(str(err)) from None
     for n, kind, t in args.motor_fault:
         if actuation != "motors":
-            raise UsageError(f"--motor-fault needs --actuation motors (the plant applies a wrench directly here: "
-                             f"{'the scenario says' if not args.actuation else '--actuation'} {actuation})")
+            raise UsageError(
+                f"--motor-fault needs --actuation motors (the plant applies a wrench directly here: "
+                f"{'the scenario says' if not args.actuation else '--actuation'} {actuation})"
+            )
         if n > airframe.n_rotors:
             raise UsageError(f"--motor-fault {n}:{kind}: this airframe has motors 1..{airframe.n_rotors}")
         sim.schedule_motor_fault(MotorFault(n - 1, kind, int(round(t * 1e6))))
@@ -290,16 +334,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         signing = load_signing_key(args.signing_key, UsageError, _warn)
         sim = build_simulation(args)
         cfg = ServerConfig(
-            instance=args.instance, bind=args.bind, remote=args.remote, lockstep=args.lockstep,
-            lockstep_timeout=args.lockstep_timeout, speed=args.speed, log_path=args.log, rerun=args.rerun,
-            recording_id=args.recording_id, home=args.home, duration=args.duration, signing=signing,
-        )  # fmt: skip
+            instance=args.instance,
+            bind=args.bind,
+            remote=args.remote,
+            lockstep=args.lockstep,
+            lockstep_timeout=args.lockstep_timeout,
+            speed=args.speed,
+            log_path=args.log,
+            rerun=args.rerun,
+            recording_id=args.recording_id,
+            home=args.home,
+            duration=args.duration,
+            signing=signing,
+        )
     except UsageError as err:
         parser.error(str(err))  # exits 2
     if signing is None and not is_loopback(args.bind):
-        print(f"sim-bridge: warning: --bind {args.bind} without --signing-key: anyone who can reach this address "
-              "can command the vehicle (arm, modes, set-points, parameters); give --signing-key PATH",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            f"sim-bridge: warning: --bind {args.bind} without --signing-key: anyone who can reach this address "
+            "can command the vehicle (arm, modes, set-points, parameters); give --signing-key PATH",
+            file=sys.stderr,
+            flush=True,
+        )
     # Handlers go in before the server (and its rerun recorder) exists, so that
     # a signal during start-up still ends in close() and a complete .rrd.
     stop_requested = False
@@ -317,10 +373,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         server = SimServer(sim, cfg)
     except OSError as err:
         if err.errno == errno.EADDRNOTAVAIL:
-            parser.error(f"--bind {args.bind}: not an address of this machine (use 127.0.0.1, 0.0.0.0 or one of "
-                         "its interfaces' addresses)")
-        print(f"sim-bridge: cannot bind instance {args.instance} on {args.bind} "
-              f"(ports 14580+{args.instance}, 18570+{args.instance}): {err.strerror or err}", file=sys.stderr)  # fmt: skip
+            parser.error(
+                f"--bind {args.bind}: not an address of this machine (use 127.0.0.1, 0.0.0.0 or one of "
+                "its interfaces' addresses)"
+            )
+        print(
+            f"sim-bridge: cannot bind instance {args.instance} on {args.bind} "
+            f"(ports 14580+{args.instance}, 18570+{args.instance}): {err.strerror or err}",
+            file=sys.stderr,
+        )
         return 1
     except ValueError as err:  # e.g. a bad rerun sink spec
         server = None

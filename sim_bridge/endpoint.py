@@ -181,10 +181,18 @@ class Endpoint:
         wall: monotonic clock (s), for the lockstep timeout.
     """
 
-    def __init__(self, sim: Simulation, telemetry: TelemetryEncoder, links: list[Link],
-                 schedulers: list[StreamScheduler], sysid: int, compid: int = 1,
-                 lockstep: LockstepCoordinator | None = None, on_tick: Callable[[], None] | None = None,
-                 wall: Callable[[], float] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        sim: Simulation,
+        telemetry: TelemetryEncoder,
+        links: list[Link],
+        schedulers: list[StreamScheduler],
+        sysid: int,
+        compid: int = 1,
+        lockstep: LockstepCoordinator | None = None,
+        on_tick: Callable[[], None] | None = None,
+        wall: Callable[[], float] | None = None,
+    ) -> None:
         self.sim = sim
         self.telemetry = telemetry
         self.links = links
@@ -243,8 +251,14 @@ class Endpoint:
         if c.handler_errors == 1:
             log.error("handling %s from the %s link failed", what, link.name, exc_info=err)
         else:
-            log.error("handling %s from the %s link failed: %s: %s (%d handler errors so far)", what, link.name,
-                      type(err).__name__, err, c.handler_errors)  # fmt: skip
+            log.error(
+                "handling %s from the %s link failed: %s: %s (%d handler errors so far)",
+                what,
+                link.name,
+                type(err).__name__,
+                err,
+                c.handler_errors,
+            )
 
     def broadcast(self, msg: mavlink2.MAVLink_message) -> None:
         """Send ``msg`` on every link."""
@@ -287,7 +301,9 @@ class Endpoint:
         return target_component is None or target_component in (0, self.compid)
 
     def _ack(self, link: Link, msg: mavlink2.MAVLink_message, command: int, result: Result | int) -> None:
-        link.send(M.MAVLink_command_ack_message(command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        link.send(
+            M.MAVLink_command_ack_message(command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        )
 
     # -- commands -------------------------------------------------------------------------
 
@@ -297,8 +313,15 @@ class Endpoint:
             return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         result = self._run_command(link, msg.command, p, None, msg)
-        log.debug("COMMAND_LONG %d %s from %d/%d on %s: %s", msg.command, p, msg.get_srcSystem(),
-                  msg.get_srcComponent(), link.name, result.name)  # fmt: skip
+        log.debug(
+            "COMMAND_LONG %d %s from %d/%d on %s: %s",
+            msg.command,
+            p,
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+            link.name,
+            result.name,
+        )
         self._ack(link, msg, msg.command, result)
 
     def _command_int(self, msg: mavlink2.MAVLink_message, link: Link) -> None:
@@ -307,8 +330,16 @@ class Endpoint:
             return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         result = self._run_command(link, msg.command, p, msg.frame, msg)
-        log.debug("COMMAND_INT %d %s frame %d from %d/%d on %s: %s", msg.command, p, msg.frame,
-                  msg.get_srcSystem(), msg.get_srcComponent(), link.name, result.name)  # fmt: skip
+        log.debug(
+            "COMMAND_INT %d %s frame %d from %d/%d on %s: %s",
+            msg.command,
+            p,
+            msg.frame,
+            msg.get_srcSystem(),
+            msg.get_srcComponent(),
+            link.name,
+            result.name,
+        )
         self._ack(link, msg, msg.command, result)
 
     def _set_mode(self, msg: mavlink2.MAVLink_message, link: Link) -> None:
@@ -322,8 +353,9 @@ class Endpoint:
         result = self._run_command(link, M.MAV_CMD_DO_SET_MODE, p, None, msg)
         self._ack(link, msg, M.MAV_CMD_DO_SET_MODE, result)
 
-    def _run_command(self, link: Link, command: int, p: tuple[float, ...], frame: int | None,
-                     msg: mavlink2.MAVLink_message) -> Result:  # fmt: skip
+    def _run_command(
+        self, link: Link, command: int, p: tuple[float, ...], frame: int | None, msg: mavlink2.MAVLink_message
+    ) -> Result:
         """:meth:`_command`, but a command whose handling raised is answered ``MAV_RESULT_FAILED``
         (MAVLink: "valid, but execution has failed"), so the client gets its COMMAND_ACK."""
         try:
@@ -333,8 +365,9 @@ class Endpoint:
             self.statustext(Severity.ERROR, f"Command {command} failed: internal error", limited=True)
             return Result.FAILED
 
-    def _command(self, link: Link, command: int, p: tuple[float, ...], frame: int | None,
-                 msg: mavlink2.MAVLink_message) -> Result:  # fmt: skip
+    def _command(
+        self, link: Link, command: int, p: tuple[float, ...], frame: int | None, msg: mavlink2.MAVLink_message
+    ) -> Result:
         self.counters.commands += 1
         sim, v = self.sim, self.sim.vehicle
         t, state = sim.t, sim.state
@@ -485,8 +518,14 @@ class Endpoint:
         else:
             lat, lon = self._latlon(p, frame)
             alt = p[6]
-            if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)
-                    and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and -1000.0 <= alt <= 20000.0):  # fmt: skip
+            if not (
+                math.isfinite(lat)
+                and math.isfinite(lon)
+                and math.isfinite(alt)
+                and -90.0 <= lat <= 90.0
+                and -180.0 <= lon <= 180.0
+                and -1000.0 <= alt <= 20000.0
+            ):
                 self.statustext(Severity.CRITICAL, "Set home rejected: position out of range", limited=True)
                 return Result.DENIED
             n, e, d = tel.geo.to_local(lat, lon, p[6])
@@ -512,18 +551,21 @@ class Endpoint:
         if msg_id not in STREAMABLE:
             return Result.UNSUPPORTED
         if interval_f > INT32_MAX:
-            self.statustext(Severity.WARNING, f"SET_MESSAGE_INTERVAL denied: {interval_f:.3g} us > {INT32_MAX} us",
-                            limited=True)  # fmt: skip
+            self.statustext(
+                Severity.WARNING, f"SET_MESSAGE_INTERVAL denied: {interval_f:.3g} us > {INT32_MAX} us", limited=True
+            )
             return Result.DENIED
         ls = self.lockstep
         if ls is not None and msg_id == M.MAVLINK_MSG_ID_ODOMETRY and link is self.links[0]:
             if interval_f < 0:
-                self.statustext(Severity.WARNING, "Lockstep: ODOMETRY paces the simulation, cannot disable",
-                                limited=True)  # fmt: skip
+                self.statustext(
+                    Severity.WARNING, "Lockstep: ODOMETRY paces the simulation, cannot disable", limited=True
+                )
                 return Result.DENIED
             if interval_f > MAX_LOCKSTEP_TICK_US:
-                self.statustext(Severity.WARNING, f"Lockstep: tick above {MAX_LOCKSTEP_TICK_US} us denied",
-                                limited=True)  # fmt: skip
+                self.statustext(
+                    Severity.WARNING, f"Lockstep: tick above {MAX_LOCKSTEP_TICK_US} us denied", limited=True
+                )
                 return Result.DENIED
             tick = round_tick(interval_f if interval_f > 0 else ls.tick_us, self.sim.dt_us)
             ls.set_tick(tick)

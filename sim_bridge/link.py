@@ -47,10 +47,15 @@ _MAX_BATCH = 256
 
 # The set-points of a lockstep companion (one per tick) and heartbeats, decoded by geopid.mavlink.wire
 # (one struct each, CRC checked, the message pymavlink would build); the rest by pymavlink.
-_FAST = decoders_for((
-    mavlink2.MAVLink_set_actuator_control_target_message, mavlink2.MAVLink_set_attitude_target_message,
-    mavlink2.MAVLink_hil_actuator_controls_message, mavlink2.MAVLink_heartbeat_message,
-    mavlink2.MAVLink_set_position_target_local_ned_message))  # fmt: skip
+_FAST = decoders_for(
+    (
+        mavlink2.MAVLink_set_actuator_control_target_message,
+        mavlink2.MAVLink_set_attitude_target_message,
+        mavlink2.MAVLink_hil_actuator_controls_message,
+        mavlink2.MAVLink_heartbeat_message,
+        mavlink2.MAVLink_set_position_target_local_ned_message,
+    )
+)
 
 
 @dataclass
@@ -91,8 +96,17 @@ class Link:
         OSError: the port cannot be bound (in use, bad address).
     """
 
-    def __init__(self, name: str, bind: Address, remote: Address, sysid: int, compid: int,
-                 signing: SigningKey | None = None, link_id: int = 0, verifier: Verifier | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        bind: Address,
+        remote: Address,
+        sysid: int,
+        compid: int,
+        signing: SigningKey | None = None,
+        link_id: int = 0,
+        verifier: Verifier | None = None,
+    ) -> None:
         self.name = name
         self.counters = LinkCounters()
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -35,20 +35,18 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mixer.airframe import Airframe
-from mixer.allocation import Allocator
 from geopid.px4 import AttitudeControl, PositionControl, PositionControlParams, RateControl
 from geopid.px4.cascade import IMU_DGYRO_CUTOFF
 from geopid.px4.thrust_mapping import torque_scale
+from geopid.so3 import quat_from_matrix
+from mixer.airframe import Airframe
+from mixer.allocation import AIRMODES, Allocator
 from sim_bridge.navigator import yaw_of
 from sim_bridge.params import ParamTable
 from sim_bridge.plant.state import VehicleState
 from sim_bridge.setpoints import AttitudeSetpoint, Idle, MotorSetpoint, PositionSetpoint, RateSetpoint, Setpoint
-from geopid.so3 import quat_from_matrix
 
 Array = NDArray[np.float64]
-
-AIRMODES = {0: "off", 1: "rp", 2: "rpy"}
 
 
 @dataclass(frozen=True)

@@ -41,11 +41,11 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Literal
 
-from mixer.airframe import Airframe
 from geopid.px4 import attitude_control as pxa
 from geopid.px4 import position_control as pxp
 from geopid.px4 import rate_control as pxr
 from geopid.px4.thrust_mapping import hover_thrust
+from mixer.airframe import Airframe
 
 # PX4 mc_pos_control_params.c: MPC_THR_HOVER min 0.1, max 0.8 (normalised thrust).
 HOVER_THRUST_RANGE = (0.1, 0.8)

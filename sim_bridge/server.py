@@ -55,7 +55,6 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink2
 
 from geopid.mavlink.signing import RateLimit, SigningKey, Verifier
-
 from sim_bridge.clock import RealTimeClock
 from sim_bridge.endpoint import Endpoint
 from sim_bridge.geo import GeoReference
@@ -82,14 +81,23 @@ RERUN_RATE_HZ = 50.0
 SIGNING_NOTICE_PERIOD = 1.0  # s, wall clock: at most one signing STATUSTEXT per period
 REJECTED_LOG_PERIOD = 1.0  # s, wall clock: at most one "rejected input" stderr line per period
 # The five counters of error_counts(), as the log lines name them.
-REJECTED_KINDS = ("dropped frames (malformed or unsigned)", "set-points rejected", "commands unsupported",
-                  "for another system", "commands and parameters refused")
+REJECTED_KINDS = (
+    "dropped frames (malformed or unsigned)",
+    "set-points rejected",
+    "commands unsupported",
+    "for another system",
+    "commands and parameters refused",
+)
 STREAM_ERROR_LOG_PERIOD = 10.0  # s, wall clock: at most one stderr line per period about failing streams
 # STATUSTEXT severity -> flightview event level.
 _RERUN_LEVELS = {
-    Severity.EMERGENCY: "CRITICAL", Severity.ALERT: "CRITICAL", Severity.CRITICAL: "CRITICAL",
-    Severity.ERROR: "ERROR", Severity.WARNING: "WARN", Severity.DEBUG: "DEBUG",
-}  # fmt: skip
+    Severity.EMERGENCY: "CRITICAL",
+    Severity.ALERT: "CRITICAL",
+    Severity.CRITICAL: "CRITICAL",
+    Severity.ERROR: "ERROR",
+    Severity.WARNING: "WARN",
+    Severity.DEBUG: "DEBUG",
+}
 
 
 def ports(instance: int) -> dict[str, int]:
@@ -161,11 +169,27 @@ class SimServer:
         remote = cfg.remote_host
         sysid = cfg.sysid
         gate = Verifier(cfg.signing) if cfg.signing is not None else None  # one replay window for both links
-        offboard = Link("offboard", (cfg.bind, pr["offboard_local"]), (remote, pr["offboard_remote"]), sysid,
-                        AUTOPILOT_COMPID, cfg.signing, link_id=0, verifier=gate)  # fmt: skip
+        offboard = Link(
+            "offboard",
+            (cfg.bind, pr["offboard_local"]),
+            (remote, pr["offboard_remote"]),
+            sysid,
+            AUTOPILOT_COMPID,
+            cfg.signing,
+            link_id=0,
+            verifier=gate,
+        )
         try:
-            gcs = Link("gcs", (cfg.bind, pr["gcs_local"]), (remote, pr["gcs_remote"]), sysid, AUTOPILOT_COMPID,
-                       cfg.signing, link_id=1, verifier=gate)  # fmt: skip
+            gcs = Link(
+                "gcs",
+                (cfg.bind, pr["gcs_local"]),
+                (remote, pr["gcs_remote"]),
+                sysid,
+                AUTOPILOT_COMPID,
+                cfg.signing,
+                link_id=1,
+                verifier=gate,
+            )
         except OSError:
             offboard.close()
             raise
@@ -177,8 +201,9 @@ class SimServer:
             tick = round_tick(DEFAULT_LOCKSTEP_TICK_US, sim.dt_us)
             self.lockstep = LockstepCoordinator(tick, cfg.lockstep_timeout)
             self.schedulers[0].set_interval(mavlink2.MAVLINK_MSG_ID_ODOMETRY, tick, sim.t_us)
-        self.endpoint = Endpoint(sim, self.telemetry, self.links, self.schedulers, sysid, AUTOPILOT_COMPID,
-                                 self.lockstep, self._tick, wall)  # fmt: skip
+        self.endpoint = Endpoint(
+            sim, self.telemetry, self.links, self.schedulers, sysid, AUTOPILOT_COMPID, self.lockstep, self._tick, wall
+        )
         self.telemetry.error_counts = self.error_counts
         self.clock = RealTimeClock(cfg.speed)
         self.state_log = StateLog(cfg.log_path, sim.airframe.n_rotors) if cfg.log_path else None
@@ -187,8 +212,9 @@ class SimServer:
         if cfg.rerun and cfg.rerun != "off":
             from geopid.view import FlightRecorder
 
-            self.recorder = FlightRecorder(cfg.rerun, recording_id=cfg.recording_id, airframe=sim.airframe,
-                                           role="vehicle")  # fmt: skip
+            self.recorder = FlightRecorder(
+                cfg.rerun, recording_id=cfg.recording_id, airframe=sim.airframe, role="vehicle"
+            )
             self._rerun_every = max(1, int(round(1.0 / (RERUN_RATE_HZ * sim.dt))))
             self.endpoint.on_statustext = self._record_statustext
         self._stop = False
@@ -245,7 +271,8 @@ class SimServer:
         if not any(counts):
             return None
         return "rejected input over the run: " + ", ".join(
-            f"{n} {kind}" for n, kind in zip(counts, REJECTED_KINDS) if n)
+            f"{n} {kind}" for n, kind in zip(counts, REJECTED_KINDS) if n
+        )
 
     def close(self) -> None:
         summary = self.rejected_summary()
@@ -347,12 +374,11 @@ class SimServer:
         if self.state_log is not None:
             self.state_log.write(sim)
         if self.recorder is not None and sim.steps % self._rerun_every == 0:
-            from geopid.view import VehicleSample
             from geopid.so3 import quat_from_matrix
+            from geopid.view import VehicleSample
 
             s = sim.state
-            self.recorder.record(VehicleSample(sim.t, s.position, quat_from_matrix(s.R), s.velocity, s.omega,
-                                               s.motors))  # fmt: skip
+            self.recorder.record(VehicleSample(sim.t, s.position, quat_from_matrix(s.R), s.velocity, s.omega, s.motors))
         self._check_mode_change()
 
     def _check_mode_change(self) -> None:
@@ -374,8 +400,12 @@ class SimServer:
         for link in self.links:
             self._send_telemetry(link, mavlink2.MAVLINK_MSG_ID_HEARTBEAT, self.telemetry.heartbeat)
 
-    def _send_telemetry(self, link: Link, msg_id: int, build: Callable[[], mavlink2.MAVLink_message] | None = None,
-                        ) -> None:  # fmt: skip
+    def _send_telemetry(
+        self,
+        link: Link,
+        msg_id: int,
+        build: Callable[[], mavlink2.MAVLink_message] | None = None,
+    ) -> None:
         """Build, pack and send one telemetry message; one that fails is counted, reported, skipped."""
         try:
             data = link.pack(self.telemetry.build(msg_id) if build is None else build())
@@ -391,13 +421,24 @@ class SimServer:
         name = mavlink2.mavlink_map[msg_id].msgname if msg_id in mavlink2.mavlink_map else f"message {msg_id}"
         count_line = self._stream_error_log.admit(self.wall()) is not None
         if n == 1:
-            log.error("%s on the %s link cannot be packed, not sent: %s: %s", name, link.name, type(err).__name__,
-                      err, exc_info=err)  # fmt: skip
+            log.error(
+                "%s on the %s link cannot be packed, not sent: %s: %s",
+                name,
+                link.name,
+                type(err).__name__,
+                err,
+                exc_info=err,
+            )
             self.endpoint.statustext(Severity.ERROR, f"Telemetry: {name} not sent ({type(err).__name__})")
         elif count_line:
-            log.error("telemetry: %d messages not sent so far (%s)", self.stream_errors,
-                      ", ".join(f"{mavlink2.mavlink_map[k].msgname if k in mavlink2.mavlink_map else k} {v}"
-                                for k, v in sorted(self.stream_errors_by_id.items())))  # fmt: skip
+            log.error(
+                "telemetry: %d messages not sent so far (%s)",
+                self.stream_errors,
+                ", ".join(
+                    f"{mavlink2.mavlink_map[k].msgname if k in mavlink2.mavlink_map else k} {v}"
+                    for k, v in sorted(self.stream_errors_by_id.items())
+                ),
+            )
 
     def _report_rejected(self, now: float) -> None:
         """stderr: what was rejected since the last line, at most once per REJECTED_LOG_PERIOD (wall)."""
@@ -408,8 +449,11 @@ class SimServer:
             return
         added = [c - p for c, p in zip(counts, self._rejected_logged)]
         self._rejected_logged = counts
-        log.warning("rejected input in the last %g s: %s (SYS_STATUS errors_comm/errors_count1..4 hold the totals)",
-                    REJECTED_LOG_PERIOD, ", ".join(f"+{n} {kind}" for n, kind in zip(added, REJECTED_KINDS) if n))
+        log.warning(
+            "rejected input in the last %g s: %s (SYS_STATUS errors_comm/errors_count1..4 hold the totals)",
+            REJECTED_LOG_PERIOD,
+            ", ".join(f"+{n} {kind}" for n, kind in zip(added, REJECTED_KINDS) if n),
+        )
 
     def _report_signing(self, now: float) -> None:
         """STATUSTEXT + stderr about refused frames, at most once per SIGNING_NOTICE_PERIOD (wall)."""
@@ -418,14 +462,20 @@ class SimServer:
             return
         self._signing_reported = total
         c = [lk.counters for lk in self.links]
-        unsigned, bad, replayed = (sum(getattr(x, f) for x in c) for f in ("rx_unsigned", "rx_bad_signature", "rx_replayed"))
+        unsigned, bad, replayed = (
+            sum(getattr(x, f) for x in c) for f in ("rx_unsigned", "rx_bad_signature", "rx_replayed")
+        )
         last = ""
         for lk in self.links:
             lr = lk.last_rejected
             if lr is not None and lk.counters.rx_rejected != self._signing_seen.get(lk.name, 0):
                 self._signing_seen[lk.name] = lk.counters.rx_rejected
                 verdict, info = lr
-                name = mavlink2.mavlink_map[info.msg_id].msgname if info.msg_id in mavlink2.mavlink_map else f"msg {info.msg_id}"
+                name = (
+                    mavlink2.mavlink_map[info.msg_id].msgname
+                    if info.msg_id in mavlink2.mavlink_map
+                    else f"msg {info.msg_id}"
+                )
                 last = f"; last: {verdict.value} {name} from {info.sysid}/{info.compid} on {lk.name}"
         text = f"Signing: {total} rejected ({unsigned} unsigned, {bad} bad signature, {replayed} replayed){last}"
         log.warning("%s", text)

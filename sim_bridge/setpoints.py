@@ -156,15 +156,18 @@ def validate(sp: Setpoint, n_rotors: int) -> str | None:
         return None
     if isinstance(sp, PositionSetpoint):
         arrays = (sp.position, sp.velocity, sp.acceleration)
-        for name, a, lim in zip(("position", "velocity", "acceleration"), arrays,
-                                (MAX_POSITION, MAX_VELOCITY, MAX_ACCELERATION)):  # fmt: skip
+        for name, a, lim in zip(
+            ("position", "velocity", "acceleration"), arrays, (MAX_POSITION, MAX_VELOCITY, MAX_ACCELERATION)
+        ):
             if a.shape != (3,) or np.any(np.isinf(a)):
                 return f"position setpoint: {name} not finite"
             fin = a[np.isfinite(a)]
             if fin.size and float(np.max(np.abs(fin))) > lim:
                 return f"position setpoint: {name} out of range"
-        valid = [np.isfinite(sp.position[i]) or np.isfinite(sp.velocity[i]) or np.isfinite(sp.acceleration[i])
-                 for i in range(3)]  # fmt: skip
+        valid = [
+            np.isfinite(sp.position[i]) or np.isfinite(sp.velocity[i]) or np.isfinite(sp.acceleration[i])
+            for i in range(3)
+        ]
         if not all(valid):
             return "position setpoint: an axis has no position, velocity or acceleration"
         for a in arrays:

@@ -104,8 +104,9 @@ class PlantOptions:
 class Simulation:
     """Plant, vehicle logic and onboard control of one vehicle (module docstring)."""
 
-    def __init__(self, airframe: Airframe, params: ParamTable, options: PlantOptions,
-                 disturbance: DisturbanceLike = None) -> None:  # fmt: skip
+    def __init__(
+        self, airframe: Airframe, params: ParamTable, options: PlantOptions, disturbance: DisturbanceLike = None
+    ) -> None:
         if options.physics_dt_us <= 0:
             raise ValueError(f"physics step must be > 0 us, got {options.physics_dt_us}")
         self.airframe = airframe
@@ -185,8 +186,9 @@ class Simulation:
                 new = self.plant.step(state, cmds, self.dt)
         except ValueError as err:
             v.state_failed(str(err)[:60])
-            new = VehicleState(state.t + self.dt, state.position, np.zeros(3), state.R, np.zeros(3),
-                               np.zeros(state.n_rotors))  # fmt: skip
+            new = VehicleState(
+                state.t + self.dt, state.position, np.zeros(3), state.R, np.zeros(3), np.zeros(state.n_rotors)
+            )
         self.acceleration = (new.velocity - state.velocity) / self.dt
         self.state = new
         self.t_us += self.dt_us

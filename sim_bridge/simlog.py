@@ -18,8 +18,8 @@ from typing import TextIO
 
 import numpy as np
 
-from sim_bridge.sim import Simulation
 from geopid.so3 import quat_from_matrix
+from sim_bridge.sim import Simulation
 
 _I3 = np.eye(3)
 
@@ -42,11 +42,18 @@ class StateLog:
         s = sim.state
         q = quat_from_matrix(s.R)
         v = sim.vehicle
-        vals = [*s.position.tolist(), *s.velocity.tolist(), *q.tolist(), *s.omega.tolist(), *s.motors.tolist(),
-                *sim.actuation.commands.tolist()]  # fmt: skip
+        vals = [
+            *s.position.tolist(),
+            *s.velocity.tolist(),
+            *q.tolist(),
+            *s.omega.tolist(),
+            *s.motors.tolist(),
+            *sim.actuation.commands.tolist(),
+        ]
         orth = float(np.max(np.abs(s.R.T @ s.R - _I3)))
         self._f.write(
-            f"{sim.t_us}," + ",".join(map(repr, vals))
+            f"{sim.t_us},"
+            + ",".join(map(repr, vals))
             + f",{int(v.armed)},{v.mode.name},{int(v.landed_state())},{orth!r}\n"
         )
         self.rows += 1

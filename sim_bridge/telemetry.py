@@ -34,10 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from geopid.so3 import euler_zyx_from_matrix, quat_from_matrix
 from sim_bridge.geo import GeoReference
 from sim_bridge.modes import Mode
 from sim_bridge.sim import Simulation
-from geopid.so3 import euler_zyx_from_matrix, quat_from_matrix
 
 M = mavlink2
 
@@ -181,13 +181,31 @@ class _Odometry(_FastPack, M.MAVLink_odometry_message):  # type: ignore[misc]
 
     def pack(self, mav, force_mavlink1=False):  # type: ignore[no-untyped-def]
         tail = self._tail
-        if (tail is None or self.pose_covariance is not self._cov_p or self.velocity_covariance is not self._cov_v
-                or (self.frame_id, self.child_frame_id, self.reset_counter, self.estimator_type, self.quality)
-                != _ODOMETRY_TAIL_IDS):
+        if (
+            tail is None
+            or self.pose_covariance is not self._cov_p
+            or self.velocity_covariance is not self._cov_v
+            or (self.frame_id, self.child_frame_id, self.reset_counter, self.estimator_type, self.quality)
+            != _ODOMETRY_TAIL_IDS
+        ):
             return super().pack(mav, force_mavlink1)  # fields changed after the build: pymavlink's pack
         q = self.q
-        head = self._head.pack(self.time_usec, self.x, self.y, self.z, q[0], q[1], q[2], q[3], self.vx, self.vy,
-                               self.vz, self.rollspeed, self.pitchspeed, self.yawspeed)
+        head = self._head.pack(
+            self.time_usec,
+            self.x,
+            self.y,
+            self.z,
+            q[0],
+            q[1],
+            q[2],
+            q[3],
+            self.vx,
+            self.vy,
+            self.vz,
+            self.rollspeed,
+            self.pitchspeed,
+            self.yawspeed,
+        )
         return self._pack(mav, self.crc_extra, head + tail, force_mavlink1=force_mavlink1)
 
 
@@ -314,9 +332,7 @@ class TelemetryEncoder:
             status = M.MAV_STATE_ACTIVE
         else:
             status = M.MAV_STATE_STANDBY
-        return M.MAVLink_heartbeat_message(
-            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, mode.custom_mode, status, 3
-        )
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, mode.custom_mode, status, 3)
 
     def sys_status(self) -> mavlink2.MAVLink_sys_status_message:
         """SYS_STATUS: sensors present, enabled and healthy; controls enabled when armed.
@@ -346,9 +362,7 @@ class TelemetryEncoder:
 
     def extended_sys_state(self) -> mavlink2.MAVLink_extended_sys_state_message:
         """EXTENDED_SYS_STATE: not a VTOL (``MAV_VTOL_STATE_UNDEFINED``, as PX4 for a multicopter)."""
-        return _ExtendedSysState(
-            M.MAV_VTOL_STATE_UNDEFINED, int(self.sim.vehicle.landed_state())
-        )
+        return _ExtendedSysState(M.MAV_VTOL_STATE_UNDEFINED, int(self.sim.vehicle.landed_state()))
 
     def attitude(self) -> mavlink2.MAVLink_attitude_message:
         s = self.sim.state
@@ -360,9 +374,7 @@ class TelemetryEncoder:
         s = self.sim.state
         q = quat_from_matrix(s.R)
         w = s.omega
-        return _AttitudeQuaternion(
-            self._t_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0, 0.0, 0.0, 0.0]
-        )
+        return _AttitudeQuaternion(self._t_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0, 0.0, 0.0, 0.0])
 
     def local_position_ned(self) -> mavlink2.MAVLink_local_position_ned_message:
         s = self.sim.state
@@ -376,9 +388,16 @@ class TelemetryEncoder:
         v = s.velocity
         yaw = euler_zyx_from_matrix(s.R)[2]
         return _GlobalPositionInt(
-            self._t_ms, _i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000.0),
-            _i32(rel * 1000.0), _i16(v[0] * 100.0), _i16(v[1] * 100.0), _i16(v[2] * 100.0), _cdeg(yaw),
-        )  # fmt: skip
+            self._t_ms,
+            _i32(lat * 1e7),
+            _i32(lon * 1e7),
+            _i32(alt * 1000.0),
+            _i32(rel * 1000.0),
+            _i16(v[0] * 100.0),
+            _i16(v[1] * 100.0),
+            _i16(v[2] * 100.0),
+            _cdeg(yaw),
+        )
 
     def gps_raw_int(self) -> mavlink2.MAVLink_gps_raw_int_message:
         s = self.sim.state
@@ -387,17 +406,39 @@ class TelemetryEncoder:
         speed = math.hypot(vn, ve)
         cog = _cdeg(math.atan2(ve, vn)) if speed > 0.2 else 65535
         return _GpsRawInt(
-            self.sim.t_us, M.GPS_FIX_TYPE_3D_FIX, _i32(lat * 1e7), _i32(lon * 1e7),
-            _i32(alt * 1000.0), 80, 80, _u16(speed * 100.0), cog, 12,
-            _i32(alt * 1000.0), 300, 400, 100, 0, 0,
-        )  # fmt: skip
+            self.sim.t_us,
+            M.GPS_FIX_TYPE_3D_FIX,
+            _i32(lat * 1e7),
+            _i32(lon * 1e7),
+            _i32(alt * 1000.0),
+            80,
+            80,
+            _u16(speed * 100.0),
+            cog,
+            12,
+            _i32(alt * 1000.0),
+            300,
+            400,
+            100,
+            0,
+            0,
+        )
 
     def home_position(self) -> mavlink2.MAVLink_home_position_message:
         h = self.home
         return _HomePosition(
-            _i32(h.lat * 1e7), _i32(h.lon * 1e7), _i32(h.alt * 1000.0),
-            h.local[0], h.local[1], h.local[2], [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.sim.t_us,
-        )  # fmt: skip
+            _i32(h.lat * 1e7),
+            _i32(h.lon * 1e7),
+            _i32(h.alt * 1000.0),
+            h.local[0],
+            h.local[1],
+            h.local[2],
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            self.sim.t_us,
+        )
 
     def odometry(self) -> mavlink2.MAVLink_odometry_message:
         s = self.sim.state
@@ -408,10 +449,25 @@ class TelemetryEncoder:
         pose_cov = list(_ODOMETRY_COV)
         vel_cov = list(_ODOMETRY_COV)
         msg = _Odometry(
-            self.sim.t_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_NED,
-            p0, p1, p2, q, v0, v1, v2, w0, w1, w2,
-            pose_cov, vel_cov, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100,
-        )  # fmt: skip
+            self.sim.t_us,
+            M.MAV_FRAME_LOCAL_NED,
+            M.MAV_FRAME_LOCAL_NED,
+            p0,
+            p1,
+            p2,
+            q,
+            v0,
+            v1,
+            v2,
+            w0,
+            w1,
+            w2,
+            pose_cov,
+            vel_cov,
+            0,
+            M.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            100,
+        )
         msg._tail, msg._cov_p, msg._cov_v = _ODOMETRY_TAIL, pose_cov, vel_cov
         return msg
 
@@ -425,16 +481,42 @@ class TelemetryEncoder:
         _, _, alt = self._global()
         w = s.omega
         return _HighresImu(
-            self.sim.t_us, acc[0], acc[1], acc[2], w[0], w[1], w[2], mag[0], mag[1], mag[2],
-            pressure_hpa(alt), 0.0, alt, TEMPERATURE_C, 0x1FFF, 0,
-        )  # fmt: skip
+            self.sim.t_us,
+            acc[0],
+            acc[1],
+            acc[2],
+            w[0],
+            w[1],
+            w[2],
+            mag[0],
+            mag[1],
+            mag[2],
+            pressure_hpa(alt),
+            0.0,
+            alt,
+            TEMPERATURE_C,
+            0x1FFF,
+            0,
+        )
 
     def battery_status(self) -> mavlink2.MAVLink_battery_status_message:
         cells = [BATTERY_CELL_MV] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
         return _BatteryStatus(
-            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells, -1, -1, -1, 100, 0,
-            M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
-        )  # fmt: skip
+            0,
+            M.MAV_BATTERY_FUNCTION_ALL,
+            M.MAV_BATTERY_TYPE_LIPO,
+            32767,
+            cells,
+            -1,
+            -1,
+            -1,
+            100,
+            0,
+            M.MAV_BATTERY_CHARGE_STATE_OK,
+            [0, 0, 0, 0],
+            0,
+            0,
+        )
 
     def actuator_output_status(self) -> mavlink2.MAVLink_actuator_output_status_message:
         u = [float(x) for x in self.sim.actuation.commands]
@@ -443,9 +525,19 @@ class TelemetryEncoder:
     def autopilot_version(self) -> mavlink2.MAVLink_autopilot_version_message:
         uid = 0x5349_4D42_0000_0000 | self.sysid  # "SIMB" + sysid
         return M.MAVLink_autopilot_version_message(
-            CAPABILITIES, FLIGHT_SW_VERSION, FLIGHT_SW_VERSION, 0, 0,
-            [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18,
-        )  # fmt: skip
+            CAPABILITIES,
+            FLIGHT_SW_VERSION,
+            FLIGHT_SW_VERSION,
+            0,
+            0,
+            [0] * 8,
+            [0] * 8,
+            [0] * 8,
+            0,
+            0,
+            uid,
+            [0] * 18,
+        )
 
 
 def statustext_messages(severity: int, text: str, chunk_id: int) -> list[mavlink2.MAVLink_statustext_message]:

@@ -15,8 +15,9 @@ Address = tuple[str, int]
 MAX_DATAGRAM = 65535
 
 
-def receive_datagrams(sock: socket.socket, limit: int,
-                      on_error: Callable[[OSError], None] | None = None) -> Iterator[tuple[bytes, Address]]:  # fmt: skip
+def receive_datagrams(
+    sock: socket.socket, limit: int, on_error: Callable[[OSError], None] | None = None
+) -> Iterator[tuple[bytes, Address]]:
     """The datagrams waiting on non-blocking ``sock``, at most ``limit`` (so one busy peer cannot
     starve the caller's loop), as ``(data, sender)``.
 

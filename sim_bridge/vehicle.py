@@ -304,8 +304,9 @@ class Vehicle:
         self._failsafe_action_at = math.inf
         return Result.ACCEPTED
 
-    def request_reposition(self, t: float, state: VehicleState, position: np.ndarray, yaw: float,
-                           change_mode: bool) -> Result:  # fmt: skip
+    def request_reposition(
+        self, t: float, state: VehicleState, position: np.ndarray, yaw: float, change_mode: bool
+    ) -> Result:
         """MAV_CMD_DO_REPOSITION: move the Hold target (NED m; NaN entries keep the current)."""
         if change_mode and self._mode is not Mode.HOLD:
             self._set_mode(Mode.HOLD, state)

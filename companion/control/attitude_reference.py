@@ -78,7 +78,7 @@ class AttitudeReference:
     dOmega_d: Array
 
     @staticmethod
-    def constant(R_d: ArrayLike) -> "AttitudeReference":
+    def constant(R_d: ArrayLike) -> AttitudeReference:
         """A constant attitude: zero desired rate and acceleration."""
         return AttitudeReference(np.asarray(R_d, dtype=float), np.zeros(3), np.zeros(3))
 
@@ -167,8 +167,9 @@ def _normalize_d2(x: Array, dx: Array, ddx: Array) -> tuple[Array, Array, Array]
     return u, du, ddu
 
 
-def flat_attitude(A: ArrayLike, dA: ArrayLike, ddA: ArrayLike, yaw: float, yaw_rate: float,
-                  yaw_acc: float) -> AttitudeReference:
+def flat_attitude(
+    A: ArrayLike, dA: ArrayLike, ddA: ArrayLike, yaw: float, yaw_rate: float, yaw_acc: float
+) -> AttitudeReference:
     """``R_d``, ``Omega_d``, ``dOmega_d`` from the thrust demand ``A`` and the heading.
 
     Args:
@@ -224,8 +225,15 @@ class AnalyticAttitudeReference:
         self.L = np.broadcast_to(np.asarray(L_v, dtype=float), (3,)).copy()
         self.mode = mode
 
-    def update(self, ref: "object", A: Array | None = None, R: Array | None = None, omega: Array | None = None,
-               velocity: Array | None = None, thrust: float | None = None) -> AttitudeReference:
+    def update(
+        self,
+        ref: object,
+        A: Array | None = None,
+        R: Array | None = None,
+        omega: Array | None = None,
+        velocity: Array | None = None,
+        thrust: float | None = None,
+    ) -> AttitudeReference:
         """The attitude reference for the demand ``A`` (world NED, N) of this tick.
 
         Args:
@@ -271,9 +279,15 @@ class TumblingAttitude:
         R0: (3, 3) attitude at t = 0 applied on the left (world side).
     """
 
-    def __init__(self, spin_axis: ArrayLike = (0.0, 0.0, 1.0), spin_rate: float = 2.0,
-                 nod_axis: ArrayLike = (1.0, 0.0, 0.0), nod_amplitude: float = 1.0, nod_rate: float = 1.5,
-                 R0: ArrayLike | None = None) -> None:
+    def __init__(
+        self,
+        spin_axis: ArrayLike = (0.0, 0.0, 1.0),
+        spin_rate: float = 2.0,
+        nod_axis: ArrayLike = (1.0, 0.0, 0.0),
+        nod_amplitude: float = 1.0,
+        nod_rate: float = 1.5,
+        R0: ArrayLike | None = None,
+    ) -> None:
         a = np.asarray(spin_axis, dtype=float)
         b = np.asarray(nod_axis, dtype=float)
         if a.shape != (3,) or b.shape != (3,) or np.linalg.norm(a) < 1e-12 or np.linalg.norm(b) < 1e-12:
@@ -298,4 +312,3 @@ class TumblingAttitude:
         om = dbeta * self.b + dalpha * Bta
         dom = ddbeta * self.b + ddalpha * Bta - dalpha * dbeta * (hat(self.b) @ Bta)
         return AttitudeReference(R, om, dom)
-

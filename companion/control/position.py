@@ -132,8 +132,16 @@ class PositionController:
         min_thrust, max_thrust: collective thrust limits (N).
     """
 
-    def __init__(self, mass: float, gravity: float = 9.81, P: ArrayLike = 17.0, L_v: ArrayLike = 14.0,
-                 max_tilt_deg: float = 60.0, min_thrust: float = 0.0, max_thrust: float = 100.0) -> None:
+    def __init__(
+        self,
+        mass: float,
+        gravity: float = 9.81,
+        P: ArrayLike = 17.0,
+        L_v: ArrayLike = 14.0,
+        max_tilt_deg: float = 60.0,
+        min_thrust: float = 0.0,
+        max_thrust: float = 100.0,
+    ) -> None:
         if not (math.isfinite(mass) and mass > 0.0):
             raise ValueError(f"PositionController mass (kg): must be > 0, got {mass!r}")
         if not (math.isfinite(gravity) and gravity > 0.0):
@@ -156,10 +164,17 @@ class PositionController:
         self.max_thrust = float(max_thrust)
 
     @classmethod
-    def from_config(cls, gains: "object", mass: float, gravity: float) -> "PositionController":
+    def from_config(cls, gains: object, mass: float, gravity: float) -> PositionController:
         """From a :class:`scenario.PositionGains` and the airframe's mass and gravity."""
-        return cls(mass, gravity, gains.P, gains.L_v, gains.max_tilt_deg, gains.min_thrust,  # type: ignore[attr-defined]
-                   gains.max_thrust)  # type: ignore[attr-defined]
+        return cls(
+            mass,
+            gravity,
+            gains.P,
+            gains.L_v,
+            gains.max_tilt_deg,
+            gains.min_thrust,  # type: ignore[attr-defined]
+            gains.max_thrust,
+        )  # type: ignore[attr-defined]
 
     def demand(self, position: Array, velocity: Array, ref: ReferenceSample) -> Array:
         """``A = m g e3 + P b~ + L_v v~ - m a_d`` (3,) N, world NED (``position``, ``velocity``: (3,) arrays)."""
@@ -213,8 +228,9 @@ class PositionController:
         """
         A = self._demand(p, v, ref)
         if not math.isfinite(A[0] + A[1] + A[2]):
-            raise ValueError(f"PositionController.update: non-finite demand from position {np.array(p)}, "
-                             f"velocity {np.array(v)}")
+            raise ValueError(
+                f"PositionController.update: non-finite demand from position {np.array(p)}, velocity {np.array(v)}"
+            )
         A_lim, tilted = self._limit_tilt(*A)
         a0, a1, a2 = A_lim
         n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
@@ -254,6 +270,12 @@ class PositionController:
         sat = _new(PositionSaturation)
         sat.__dict__.update(tilt=tilted, thrust_low=low, thrust_high=high)
         out = _new(PositionOutput)
-        out.__dict__.update(thrust=f, R_d=np.array(rows), b3_d=np.array((a0 / n, a1 / n, a2 / n)),
-                            force=np.array((-a0, -a1, -a2)), A=np.array(A), saturated=sat)
+        out.__dict__.update(
+            thrust=f,
+            R_d=np.array(rows),
+            b3_d=np.array((a0 / n, a1 / n, a2 / n)),
+            force=np.array((-a0, -a1, -a2)),
+            A=np.array(A),
+            saturated=sat,
+        )
         return out

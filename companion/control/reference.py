@@ -87,16 +87,32 @@ class ReferenceSample:
     yaw_acc: float
 
 
-def _sample(t: float, p: Sequence[float], v: Sequence[float], a: Sequence[float], j: Sequence[float],
-            s: Sequence[float], yaw: float, yaw_rate: float, yaw_acc: float,
-            _new=object.__new__, _array=np.array) -> ReferenceSample:
+def _sample(
+    t: float,
+    p: Sequence[float],
+    v: Sequence[float],
+    a: Sequence[float],
+    j: Sequence[float],
+    s: Sequence[float],
+    yaw: float,
+    yaw_rate: float,
+    yaw_acc: float,
+    _new=object.__new__,
+    _array=np.array,
+) -> ReferenceSample:
     # The frozen dataclass's own __init__ sets each field through object.__setattr__; filling the
     # instance dict directly builds the same object (same fields, equality, repr, still frozen)
     # in about half the time: this runs once per control tick.
     out = _new(ReferenceSample)
     out.__dict__.update(
-        t=t, position=_array(p, dtype=float), velocity=_array(v, dtype=float), acceleration=_array(a, dtype=float),
-        jerk=_array(j, dtype=float), snap=_array(s, dtype=float), yaw=_wrap(yaw), yaw_rate=float(yaw_rate),
+        t=t,
+        position=_array(p, dtype=float),
+        velocity=_array(v, dtype=float),
+        acceleration=_array(a, dtype=float),
+        jerk=_array(j, dtype=float),
+        snap=_array(s, dtype=float),
+        yaw=_wrap(yaw),
+        yaw_rate=float(yaw_rate),
         yaw_acc=float(yaw_acc),
     )
     return out
@@ -170,8 +186,15 @@ class Helix(Reference):
         ``"fixed"`` (``psi_d = yaw``).
     """
 
-    def __init__(self, radius: float = 1.0, period: float = 10.0, climb_rate: float = 0.2,
-                 z0: float = -2.0, heading: str = "tangent", yaw: float = 0.0) -> None:
+    def __init__(
+        self,
+        radius: float = 1.0,
+        period: float = 10.0,
+        climb_rate: float = 0.2,
+        z0: float = -2.0,
+        heading: str = "tangent",
+        yaw: float = 0.0,
+    ) -> None:
         self.r = _positive(radius, "Helix radius (m)")
         self.w = _TWO_PI / _positive(period, "Helix period (s)")
         self.c = float(climb_rate)
@@ -181,7 +204,7 @@ class Helix(Reference):
         self.tangent = heading == "tangent"
         self.yaw0 = float(yaw)
         r, w = self.r, self.w
-        self._rw = (r * w, r * w * w, r * w ** 3, r * w ** 4)
+        self._rw = (r * w, r * w * w, r * w**3, r * w**4)
 
     def sample(self, t: float) -> ReferenceSample:
         r, w = self.r, self.w
@@ -192,8 +215,15 @@ class Helix(Reference):
         else:
             yaw, yr = self.yaw0, 0.0
         return _sample(
-            t, (r * c, r * s, self.z0 - self.c * t), (-rw * s, rw * c, -self.c), (-rw2 * c, -rw2 * s, 0.0),
-            (rw3 * s, -rw3 * c, 0.0), (rw4 * c, rw4 * s, 0.0), yaw, yr, 0.0,
+            t,
+            (r * c, r * s, self.z0 - self.c * t),
+            (-rw * s, rw * c, -self.c),
+            (-rw2 * c, -rw2 * s, 0.0),
+            (rw3 * s, -rw3 * c, 0.0),
+            (rw4 * c, rw4 * s, 0.0),
+            yaw,
+            yr,
+            0.0,
         )
 
 
@@ -225,9 +255,15 @@ class Spin(Reference):
 class Step(Reference):
     """Smooth step of ``step`` (m) and ``yaw_step`` (rad) from ``t0`` over ``duration`` (s)."""
 
-    def __init__(self, position: ArrayLike = (0.0, 0.0, -2.0), yaw: float = 0.0,
-                 step: ArrayLike = (1.0, 0.0, 0.0), yaw_step: float = 0.0,
-                 step_time: float = 1.0, step_duration: float = 1.0) -> None:
+    def __init__(
+        self,
+        position: ArrayLike = (0.0, 0.0, -2.0),
+        yaw: float = 0.0,
+        step: ArrayLike = (1.0, 0.0, 0.0),
+        yaw_step: float = 0.0,
+        step_time: float = 1.0,
+        step_duration: float = 1.0,
+    ) -> None:
         self.p0 = np.array(_finite_vec3(position, "Step position (m)"))
         self.dp = np.array(_finite_vec3(step, "Step step (m)"))
         self.yaw0 = float(yaw)
@@ -238,11 +274,18 @@ class Step(Reference):
     def sample(self, t: float) -> ReferenceSample:
         s, d1, d2, d3, d4 = smooth_blend((t - self.t0) / self.T)
         T = self.T
-        k = (s, d1 / T, d2 / T ** 2, d3 / T ** 3, d4 / T ** 4)
+        k = (s, d1 / T, d2 / T**2, d3 / T**3, d4 / T**4)
         dp = self.dp
         return ReferenceSample(
-            t, self.p0 + k[0] * dp, k[1] * dp, k[2] * dp, k[3] * dp, k[4] * dp,
-            _wrap(self.yaw0 + k[0] * self.dyaw), k[1] * self.dyaw, k[2] * self.dyaw,
+            t,
+            self.p0 + k[0] * dp,
+            k[1] * dp,
+            k[2] * dp,
+            k[3] * dp,
+            k[4] * dp,
+            _wrap(self.yaw0 + k[0] * self.dyaw),
+            k[1] * self.dyaw,
+            k[2] * self.dyaw,
         )
 
 
@@ -256,8 +299,14 @@ class FigureEight(Reference):
     ``dx = r w cos wt`` and ``dy = r w cos 2wt`` never vanish together.
     """
 
-    def __init__(self, position: ArrayLike = (0.0, 0.0, -2.0), radius: float = 2.0, period: float = 12.0,
-                 heading: str = "tangent", yaw: float = 0.0) -> None:
+    def __init__(
+        self,
+        position: ArrayLike = (0.0, 0.0, -2.0),
+        radius: float = 2.0,
+        period: float = 12.0,
+        heading: str = "tangent",
+        yaw: float = 0.0,
+    ) -> None:
         self.c = _finite_vec3(position, "FigureEight position (m)")
         self.r = _positive(radius, "FigureEight radius (m)")
         self.w = _TWO_PI / _positive(period, "FigureEight period (s)")
@@ -271,7 +320,7 @@ class FigureEight(Reference):
         s1, c1 = math.sin(w * t), math.cos(w * t)
         s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
         h = 0.5 * r
-        w2, w3, w4 = w * w, w ** 3, w ** 4
+        w2, w3, w4 = w * w, w**3, w**4
         x = (r * s1, r * w * c1, -r * w2 * s1, -r * w3 * c1, r * w4 * s1)
         y = (h * s2, 2 * h * w * c2, -4 * h * w2 * s2, -8 * h * w3 * c2, 16 * h * w4 * s2)
         cx, cy, cz = self.c
@@ -286,8 +335,15 @@ class FigureEight(Reference):
         else:
             yaw, yr, ya = self.yaw0, 0.0, 0.0
         return _sample(
-            t, (cx + x[0], cy + y[0], cz), (x[1], y[1], 0.0), (x[2], y[2], 0.0), (x[3], y[3], 0.0),
-            (x[4], y[4], 0.0), yaw, yr, ya,
+            t,
+            (cx + x[0], cy + y[0], cz),
+            (x[1], y[1], 0.0),
+            (x[2], y[2], 0.0),
+            (x[3], y[3], 0.0),
+            (x[4], y[4], 0.0),
+            yaw,
+            yr,
+            ya,
         )
 
 
@@ -302,8 +358,9 @@ class Waypoints(Reference):
         yaw: heading of the first waypoint when it gives none (rad).
     """
 
-    def __init__(self, waypoints: Sequence[Sequence[float]], speed: float = 1.0, hold_time: float = 0.0,
-                 yaw: float = 0.0) -> None:
+    def __init__(
+        self, waypoints: Sequence[Sequence[float]], speed: float = 1.0, hold_time: float = 0.0, yaw: float = 0.0
+    ) -> None:
         if len(waypoints) < 1:
             raise ValueError("Waypoints: at least one waypoint (x, y, z[, yaw]) is needed")
         speed = _positive(speed, "Waypoints speed (m/s)")
@@ -349,14 +406,23 @@ class Waypoints(Reference):
         while i + 1 < n and t >= self.starts[i + 1]:
             i += 1
         if n == 0 or t < self.starts[0]:
-            return ReferenceSample(t, self.points[0].copy(), z, z.copy(), z.copy(), z.copy(), _wrap(self.yaw_at[0]), 0.0, 0.0)
+            return ReferenceSample(
+                t, self.points[0].copy(), z, z.copy(), z.copy(), z.copy(), _wrap(self.yaw_at[0]), 0.0, 0.0
+            )
         T = self.durations[i]
         s, d1, d2, d3, d4 = smooth_blend((t - self.starts[i]) / T)
         dp = self.points[i + 1] - self.points[i]
         dy = self.dyaws[i]
         return ReferenceSample(
-            t, self.points[i] + s * dp, (d1 / T) * dp, (d2 / T ** 2) * dp, (d3 / T ** 3) * dp,
-            (d4 / T ** 4) * dp, _wrap(self.yaw_at[i] + s * dy), d1 / T * dy, d2 / T ** 2 * dy,
+            t,
+            self.points[i] + s * dp,
+            (d1 / T) * dp,
+            (d2 / T**2) * dp,
+            (d3 / T**3) * dp,
+            (d4 / T**4) * dp,
+            _wrap(self.yaw_at[i] + s * dy),
+            d1 / T * dy,
+            d2 / T**2 * dy,
         )
 
 

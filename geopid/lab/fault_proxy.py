@@ -56,10 +56,9 @@ import sys
 import threading
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
-from sim_bridge.udp import Address, receive_datagrams, send_datagram  # noqa: E402
+from sim_bridge.udp import Address, receive_datagrams, send_datagram
 
 UP = "up"  # client -> server
 DOWN = "down"  # server -> client
@@ -97,8 +96,15 @@ class LinkFaults:
     @property
     def is_clean(self) -> bool:
         """No fault at all: datagrams are forwarded at once."""
-        return (self.loss == 0.0 and self.latency_ms == 0.0 and self.jitter_ms == 0.0 and self.reorder == 0.0
-                and self.duplicate == 0.0 and self.corrupt == 0.0 and not self.blackhole)  # fmt: skip
+        return (
+            self.loss == 0.0
+            and self.latency_ms == 0.0
+            and self.jitter_ms == 0.0
+            and self.reorder == 0.0
+            and self.duplicate == 0.0
+            and self.corrupt == 0.0
+            and not self.blackhole
+        )
 
 
 @dataclass
@@ -217,9 +223,17 @@ class FaultProxy:
         OSError: a bind fails.
     """
 
-    def __init__(self, server_bind: Address, client_peer: Address, server_peer: Address | None = None,
-                 client_bind: Address = ("127.0.0.1", 0), up: LinkFaults | None = None,
-                 down: LinkFaults | None = None, seed: int = 0, learn_peers: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        server_bind: Address,
+        client_peer: Address,
+        server_peer: Address | None = None,
+        client_bind: Address = ("127.0.0.1", 0),
+        up: LinkFaults | None = None,
+        down: LinkFaults | None = None,
+        seed: int = 0,
+        learn_peers: bool = True,
+    ) -> None:
         self._server_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -239,8 +253,10 @@ class FaultProxy:
         self.server_peer: Address | None = server_peer
         self.learn_peers = learn_peers
         self.seed = int(seed)
-        self._dirs = {UP: _Direction(up or LinkFaults(), self.seed * 2 + 1),
-                      DOWN: _Direction(down or LinkFaults(), self.seed * 2 + 2)}  # fmt: skip
+        self._dirs = {
+            UP: _Direction(up or LinkFaults(), self.seed * 2 + 1),
+            DOWN: _Direction(down or LinkFaults(), self.seed * 2 + 2),
+        }
         self._lock = threading.Lock()
         self._heap: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
@@ -251,7 +267,7 @@ class FaultProxy:
 
     # -- control ---------------------------------------------------------------------------
 
-    def start(self) -> "FaultProxy":
+    def start(self) -> FaultProxy:
         self._thread = threading.Thread(target=self._run_guarded, name="udp-fault-proxy", daemon=True)
         self._thread.start()
         return self
@@ -266,7 +282,7 @@ class FaultProxy:
             except OSError:
                 pass
 
-    def __enter__(self) -> "FaultProxy":
+    def __enter__(self) -> FaultProxy:
         return self.start() if self._thread is None else self
 
     def __exit__(self, *exc: object) -> None:
@@ -296,16 +312,18 @@ class FaultProxy:
             return {d: self._dirs[d].stats.as_dict() for d in DIRECTIONS}
 
     def describe(self) -> str:
-        return (f"udp-fault-proxy: server side {self.server_local[0]}:{self.server_local[1]} "
-                f"(peer {self.server_peer}), client side {self.client_local[0]}:{self.client_local[1]} "
-                f"(peer {self.client_peer}); up {self._dirs[UP].faults}, down {self._dirs[DOWN].faults}")  # fmt: skip
+        return (
+            f"udp-fault-proxy: server side {self.server_local[0]}:{self.server_local[1]} "
+            f"(peer {self.server_peer}), client side {self.client_local[0]}:{self.client_local[1]} "
+            f"(peer {self.client_peer}); up {self._dirs[UP].faults}, down {self._dirs[DOWN].faults}"
+        )
 
     # -- the loop --------------------------------------------------------------------------------
 
     def _run_guarded(self) -> None:
         try:
             self.run()
-        except BaseException as err:  # noqa: BLE001 - kept for the caller to inspect
+        except BaseException as err:
             self.error = err
 
     def run(self) -> None:
@@ -330,8 +348,11 @@ class FaultProxy:
     def _drain(self, sock: socket.socket) -> None:
         direction = DOWN if sock is self._server_sock else UP
         for data, addr in receive_datagrams(sock, 512):
-            if self.learn_peers or (direction == DOWN and self.server_peer is None) or (
-                    direction == UP and self.client_peer is None):  # fmt: skip
+            if (
+                self.learn_peers
+                or (direction == DOWN and self.server_peer is None)
+                or (direction == UP and self.client_peer is None)
+            ):
                 if direction == DOWN:
                     self.server_peer = addr
                 else:
@@ -378,14 +399,22 @@ class FaultProxy:
 
 # -- CLI -----------------------------------------------------------------------------------------
 
+
 def _faults_from_args(ns: argparse.Namespace, prefix: str) -> LinkFaults:
     def pick(name: str) -> Any:
         v = getattr(ns, f"{prefix}_{name}")
         return getattr(ns, name) if v is None else v
 
-    return LinkFaults(loss=pick("loss"), burst=pick("burst"), latency_ms=pick("latency"), jitter_ms=pick("jitter"),
-                      reorder=pick("reorder"), reorder_ms=pick("reorder_ms"), duplicate=pick("duplicate"),
-                      corrupt=pick("corrupt"))  # fmt: skip
+    return LinkFaults(
+        loss=pick("loss"),
+        burst=pick("burst"),
+        latency_ms=pick("latency"),
+        jitter_ms=pick("jitter"),
+        reorder=pick("reorder"),
+        reorder_ms=pick("reorder_ms"),
+        duplicate=pick("duplicate"),
+        corrupt=pick("corrupt"),
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -398,15 +427,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--server-peer", type=parse_address, default=None, help="the vehicle before it speaks (14580+i)")
     p.add_argument("--client-bind", type=parse_address, default=("127.0.0.1", 0), help="client-side socket")
     p.add_argument("--client-peer", type=parse_address, help="where the companion listens (udpin port)")
-    p.add_argument("--instance", type=int, default=None,
-                   help="SITL instance: sets --server-bind 127.0.0.1:14540+N and --server-peer 127.0.0.1:14580+N")
+    p.add_argument(
+        "--instance",
+        type=int,
+        default=None,
+        help="SITL instance: sets --server-bind 127.0.0.1:14540+N and --server-peer 127.0.0.1:14580+N",
+    )
     for name, kind, default, what in (
-        ("loss", float, 0.0, "drop probability"), ("burst", float, 1.0, "mean loss-burst length"),
-        ("latency", float, 0.0, "one-way delay (ms)"), ("jitter", float, 0.0, "extra uniform delay 0..J (ms)"),
+        ("loss", float, 0.0, "drop probability"),
+        ("burst", float, 1.0, "mean loss-burst length"),
+        ("latency", float, 0.0, "one-way delay (ms)"),
+        ("jitter", float, 0.0, "extra uniform delay 0..J (ms)"),
         ("reorder", float, 0.0, "probability of holding a datagram back"),
         ("reorder-ms", float, 20.0, "how long a reordered datagram is held (ms)"),
-        ("duplicate", float, 0.0, "duplication probability"), ("corrupt", float, 0.0, "bit-flip probability"),
-    ):  # fmt: skip
+        ("duplicate", float, 0.0, "duplication probability"),
+        ("corrupt", float, 0.0, "bit-flip probability"),
+    ):
         dest = name.replace("-", "_")
         p.add_argument(f"--{name}", dest=dest, type=kind, default=default, help=f"{what} (both directions)")
         for pre in ("up", "down"):
@@ -459,7 +495,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["DOWN", "DIRECTIONS", "UP", "DirectionStats", "FaultProxy", "LinkFaults", "parse_address"]
+__all__ = ["DIRECTIONS", "DOWN", "UP", "DirectionStats", "FaultProxy", "LinkFaults", "parse_address"]
 
 if __name__ == "__main__":
     sys.exit(main())

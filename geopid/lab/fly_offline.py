@@ -17,11 +17,10 @@ import argparse
 import json
 import math
 import sys
-from pathlib import Path
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
-
-from geopid.scenario import ScenarioError, list_scenarios, load_scenario  # noqa: E402
+from geopid.scenario import ScenarioError, list_scenarios, load_scenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -29,10 +28,20 @@ def _parser() -> argparse.ArgumentParser:
         prog="fly_offline.py",
         description="Fly a scenario in-process and print the ARCHITECTURE.md section 8 metrics (last metrics_window s).",
     )
-    p.add_argument("scenario", nargs="?", default="paper-helix",
-                   help="bundled scenario name (see --list) or path to a TOML file (default: paper-helix)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scenario value (TOML syntax; repeatable), e.g. control.attitude_gains.k_I=0.0")
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default="paper-helix",
+        help="bundled scenario name (see --list) or path to a TOML file (default: paper-helix)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override a scenario value (TOML syntax; repeatable), e.g. control.attitude_gains.k_I=0.0",
+    )
     p.add_argument("--controller", metavar="NAME", help="shorthand for --set control.attitude=NAME")
     p.add_argument("--seed", type=int, help="random seed (noise, random initial offsets); default: the scenario's")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
@@ -78,17 +87,31 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     if args.json:
         out = {
-            "scenario": sc.name, "controller": res.controller, "actuation": res.actuation,
-            "overrides": list(sc.overrides), "seed": sc.seed if args.seed is None else args.seed,
-            "window_s": sc.metrics_window, "flown_s": res.n * res.physics_dt, "wall_time_s": res.wall_time,
-            "reason": res.reason, **{k: _clean(v) for k, v in metrics.items()},
+            "scenario": sc.name,
+            "controller": res.controller,
+            "actuation": res.actuation,
+            "overrides": list(sc.overrides),
+            "seed": sc.seed if args.seed is None else args.seed,
+            "window_s": sc.metrics_window,
+            "flown_s": res.n * res.physics_dt,
+            "wall_time_s": res.wall_time,
+            "reason": res.reason,
+            **{k: _clean(v) for k, v in metrics.items()},
         }
         print(json.dumps(out))
         return 0
-    print(f"{sc.name}: {res.controller}, actuation {res.actuation}, {res.n * res.physics_dt:.2f} s flown "
-          f"in {res.wall_time:.2f} s wall" + (f" ({res.reason})" if res.reason else ""))
-    units = {"att_rms_deg": "deg", "att_max_deg": "deg", "omega_rms": "rad/s", "pos_rms_m": "m",
-             "tau_mean": "N m", "tau_max": "N m"}
+    print(
+        f"{sc.name}: {res.controller}, actuation {res.actuation}, {res.n * res.physics_dt:.2f} s flown "
+        f"in {res.wall_time:.2f} s wall" + (f" ({res.reason})" if res.reason else "")
+    )
+    units = {
+        "att_rms_deg": "deg",
+        "att_max_deg": "deg",
+        "omega_rms": "rad/s",
+        "pos_rms_m": "m",
+        "tau_mean": "N m",
+        "tau_max": "N m",
+    }
     print(f"metrics over the last {sc.metrics_window:g} s:")
     for k, v in metrics.items():
         print(f"  {k:12s} {v:.6g} {units[k]}" if k in units else f"  {k:12s} {v}")

@@ -48,12 +48,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as M  # noqa: E402
+from pymavlink.dialects.v20 import common as M
 
-from companion.sitl import VehicleProcess, _child_setup, find_free_instance, stop_process_group  # noqa: E402
-from geopid.lab.fault_proxy import FaultProxy, LinkFaults  # noqa: E402
+from companion.sitl import VehicleProcess, _child_setup, find_free_instance, stop_process_group
+from geopid.lab.fault_proxy import FaultProxy, LinkFaults
 
 PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
 PX4_AUTO = {2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
@@ -84,9 +83,14 @@ def start_companion(args: Sequence[str], log_path: Path, env: dict[str, str] | N
     log_path.parent.mkdir(parents=True, exist_ok=True)
     out = open(log_path, "wb")
     try:
-        return subprocess.Popen(companion_command() + list(args), stdin=subprocess.DEVNULL, stdout=out,
-                                stderr=subprocess.STDOUT, env={**os.environ, **(env or {})},
-                                preexec_fn=_child_setup)  # fmt: skip
+        return subprocess.Popen(
+            companion_command() + list(args),
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, **(env or {})},
+            preexec_fn=_child_setup,
+        )
     finally:
         out.close()
 
@@ -102,8 +106,10 @@ def kill9(p: subprocess.Popen) -> None:
 
 # -- receiving MAVLink on a plain UDP socket -------------------------------------------------------
 
-def receive_messages(sock: socket.socket, rx: M.MAVLink, stop: threading.Event,
-                     on_messages: Callable[[list[Any]], None]) -> None:
+
+def receive_messages(
+    sock: socket.socket, rx: M.MAVLink, stop: threading.Event, on_messages: Callable[[list[Any]], None]
+) -> None:
     """Reader thread body: each datagram on ``sock`` parsed by ``rx`` into ``on_messages(msgs)``, until ``stop``.
 
     ``sock`` needs a timeout (it is how ``stop`` is seen). Every datagram is parsed from a
@@ -114,7 +120,7 @@ def receive_messages(sock: socket.socket, rx: M.MAVLink, stop: threading.Event,
     while not stop.is_set():
         try:
             data, _ = sock.recvfrom(65535)
-        except socket.timeout:
+        except TimeoutError:
             continue
         except OSError:
             if stop.is_set():
@@ -123,7 +129,7 @@ def receive_messages(sock: socket.socket, rx: M.MAVLink, stop: threading.Event,
         rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
         try:
             msgs = rx.parse_buffer(data) or []
-        except Exception:  # noqa: BLE001
+        except Exception:
             continue
         on_messages(msgs)
 
@@ -139,6 +145,7 @@ def wait_until(pred: Callable[[], Any], timeout: float, step: float = 0.05) -> b
 
 
 # -- a GCS-side observer -------------------------------------------------------------------------
+
 
 @dataclass
 class ModeChange:
@@ -192,8 +199,10 @@ class MavWatch:
         self.sys_status: Any = None
         self.landed_state = 0
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._read, daemon=True),
-                         threading.Thread(target=self._beat, daemon=True)]  # fmt: skip
+        self._threads = [
+            threading.Thread(target=self._read, daemon=True),
+            threading.Thread(target=self._beat, daemon=True),
+        ]
         for th in self._threads:
             th.start()
 
@@ -203,7 +212,7 @@ class MavWatch:
             th.join(timeout=2.0)
         self.sock.close()
 
-    def __enter__(self) -> "MavWatch":
+    def __enter__(self) -> MavWatch:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -301,6 +310,7 @@ class MavWatch:
 
 # -- the vehicle's state log ----------------------------------------------------------------------
 
+
 def read_state_log(path: Path) -> dict[str, list]:
     """The ``sim-bridge --log`` CSV as columns (floats where they parse)."""
     cols: dict[str, list] = {}
@@ -322,6 +332,7 @@ def read_state_log(path: Path) -> dict[str, list]:
 
 # -- one flight through the proxy ------------------------------------------------------------------
 
+
 @dataclass
 class FlightSpec:
     """One flight of the study (module docstring)."""
@@ -340,19 +351,32 @@ class FlightSpec:
     companion_args: tuple[str, ...] = ()
 
     def faults(self) -> LinkFaults:
-        return LinkFaults(loss=self.loss, burst=self.burst, latency_ms=self.latency_ms, jitter_ms=self.jitter_ms,
-                          duplicate=self.duplicate, reorder=self.reorder)  # fmt: skip
+        return LinkFaults(
+            loss=self.loss,
+            burst=self.burst,
+            latency_ms=self.latency_ms,
+            jitter_ms=self.jitter_ms,
+            duplicate=self.duplicate,
+            reorder=self.reorder,
+        )
 
 
-def fly_through_proxy(spec: FlightSpec, workdir: Path, instance: int | None = None,
-                      timeout: float | None = None) -> dict[str, Any]:
+def fly_through_proxy(
+    spec: FlightSpec, workdir: Path, instance: int | None = None, timeout: float | None = None
+) -> dict[str, Any]:
     """Fly ``spec`` (vehicle, proxy, companion as above); returns one result record."""
     workdir.mkdir(parents=True, exist_ok=True)
     i = find_free_instance(160) if instance is None else instance
     tag = f"{spec.mode}-l{spec.loss:g}-d{spec.latency_ms:g}-{i}"
     cport = free_udp_port()
-    proxy = FaultProxy(("127.0.0.1", 14540 + i), ("127.0.0.1", cport), ("127.0.0.1", 14580 + i),
-                       up=spec.faults(), down=spec.faults(), seed=spec.seed).start()  # fmt: skip
+    proxy = FaultProxy(
+        ("127.0.0.1", 14540 + i),
+        ("127.0.0.1", cport),
+        ("127.0.0.1", 14580 + i),
+        up=spec.faults(),
+        down=spec.faults(),
+        seed=spec.seed,
+    ).start()
     vehicle = VehicleProcess(i, scenario=spec.scenario, lockstep=spec.lockstep, log_path=workdir / f"{tag}.vehicle.log")
     report = workdir / f"{tag}.json"
     companion = None
@@ -363,8 +387,21 @@ def fly_through_proxy(spec: FlightSpec, workdir: Path, instance: int | None = No
         vehicle.start()
         vehicle.wait_ready(20.0)
         watch = MavWatch(i)
-        args = ["fly", "--url", f"udpin://127.0.0.1:{cport}", "--mode", spec.mode, "--scenario", spec.scenario,
-                "--duration", f"{spec.duration:g}", "--report", str(report), "--quiet", *spec.companion_args]
+        args = [
+            "fly",
+            "--url",
+            f"udpin://127.0.0.1:{cport}",
+            "--mode",
+            spec.mode,
+            "--scenario",
+            spec.scenario,
+            "--duration",
+            f"{spec.duration:g}",
+            "--report",
+            str(report),
+            "--quiet",
+            *spec.companion_args,
+        ]
         if spec.lockstep:
             args.append("--lockstep")
         companion = start_companion(args, workdir / f"{tag}.companion.log")
@@ -377,9 +414,25 @@ def fly_through_proxy(spec: FlightSpec, workdir: Path, instance: int | None = No
         record["timed_out"] = code is None
         time.sleep(0.3)
         summary = json.loads(report.read_text()) if report.exists() else {}
-        record.update({k: summary.get(k) for k in (
-            "ok", "error", "att_rms_deg", "att_max_deg", "omega_rms", "pos_rms_m", "diverged", "mission_flown_s",
-            "loop_hz", "missed_deadlines", "warnings", "refusals")})  # fmt: skip
+        record.update(
+            {
+                k: summary.get(k)
+                for k in (
+                    "ok",
+                    "error",
+                    "att_rms_deg",
+                    "att_max_deg",
+                    "omega_rms",
+                    "pos_rms_m",
+                    "diverged",
+                    "mission_flown_s",
+                    "loop_hz",
+                    "missed_deadlines",
+                    "warnings",
+                    "refusals",
+                )
+            }
+        )
         record["failsafes"] = len(watch.texts_matching("Failsafe"))
         record["lockstep_timeouts"] = len(watch.texts_matching("Lockstep: no setpoint"))
         record["vehicle_nonfinite"] = len(watch.nonfinite)
@@ -400,6 +453,7 @@ def fly_through_proxy(spec: FlightSpec, workdir: Path, instance: int | None = No
 
 # -- the grid ---------------------------------------------------------------------------------
 
+
 def clean_error(text: str) -> str:
     """A companion log line without its ``companion [  1.23s] error:`` prefix."""
     return re.sub(r"^companion \[\s*[\d.]+s\]\s*(error:\s*)?", "", text or "")
@@ -413,12 +467,18 @@ def _fmt(x: Any, spec: str = ".2f") -> str:
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
     """Markdown: one line per flight."""
-    head = ("| mode | loss % | latency ms (one way) | result | att RMS deg | att max deg | pos RMS m | "
-            "omega RMS rad/s | mission flown s | failsafes | datagrams dropped up/down | load |")  # fmt: skip
+    head = (
+        "| mode | loss % | latency ms (one way) | result | att RMS deg | att max deg | pos RMS m | "
+        "omega RMS rad/s | mission flown s | failsafes | datagrams dropped up/down | load |"
+    )
     lines = [head, "|---" * (head.count("|") - 1) + "|"]
     for r in rows:
         p = r.get("proxy") or {}
-        result = "ok" if r.get("ok") else ("timeout" if r.get("timed_out") else f"FAILED: {clean_error(r.get('error'))[:60]}")
+        result = (
+            "ok"
+            if r.get("ok")
+            else ("timeout" if r.get("timed_out") else f"FAILED: {clean_error(r.get('error'))[:60]}")
+        )
         lines.append(
             f"| {r['mode']} | {r['loss'] * 100:g} | {r['latency_ms']:g} | {result} | {_fmt(r.get('att_rms_deg'))} | "
             f"{_fmt(r.get('att_max_deg'))} | {_fmt(r.get('pos_rms_m'), '.3f')} | {_fmt(r.get('omega_rms'))} | "
@@ -442,10 +502,21 @@ def wait_for_quiet_machine(max_load: float, max_wait: float, log: Callable[[str]
     return os.getloadavg()[0]
 
 
-def run_grid(modes: Sequence[str], losses: Sequence[float], latencies: Sequence[float], duration: float,
-             out: Path, seed: int = 1, log: Callable[[str], None] = print, max_load: float = 1.5,
-             max_wait: float = 300.0, retries: int = 1, companion_args: Sequence[str] = (),
-             seeds: int = 1, resume: bool = False) -> list[dict[str, Any]]:
+def run_grid(
+    modes: Sequence[str],
+    losses: Sequence[float],
+    latencies: Sequence[float],
+    duration: float,
+    out: Path,
+    seed: int = 1,
+    log: Callable[[str], None] = print,
+    max_load: float = 1.5,
+    max_wait: float = 300.0,
+    retries: int = 1,
+    companion_args: Sequence[str] = (),
+    seeds: int = 1,
+    resume: bool = False,
+) -> list[dict[str, Any]]:
     """Fly the grid; a flight that failed while the machine was busy (load above ``max_load``) is flown
     again (``retries`` times) and the load averages are recorded with each flight. ``resume``: keep
     the flights already in ``out/link_faults.json`` and fly the rest."""
@@ -454,20 +525,21 @@ def run_grid(modes: Sequence[str], losses: Sequence[float], latencies: Sequence[
     if resume and (out / "link_faults.json").exists():
         rows = [r for r in json.loads((out / "link_faults.json").read_text()) if "exception" not in r]
     done = {(r["mode"], r["loss"], r["latency_ms"], r["seed"]) for r in rows}
-    cells = [(m, lat, loss, sd) for m in modes for lat in latencies for loss in losses
-             for sd in range(seed, seed + seeds)]  # fmt: skip
+    cells = [
+        (m, lat, loss, sd) for m in modes for lat in latencies for loss in losses for sd in range(seed, seed + seeds)
+    ]
     for mode, lat, loss, sd in cells:
         if (mode, loss, lat, sd) in done:
             continue
-        spec = FlightSpec(mode=mode, loss=loss, latency_ms=lat, duration=duration, seed=sd,
-                          companion_args=tuple(companion_args))  # fmt: skip
+        spec = FlightSpec(
+            mode=mode, loss=loss, latency_ms=lat, duration=duration, seed=sd, companion_args=tuple(companion_args)
+        )
         for attempt in range(retries + 1):
             load0 = wait_for_quiet_machine(max_load, max_wait, log)
             try:
                 rec = fly_through_proxy(spec, out / "runs")
             except (RuntimeError, OSError) as err:  # the vehicle did not start, a port was taken, ...
-                rec = {**asdict(spec), "ok": False, "error": f"harness: {err}"[:300], "exception": True,
-                       "wall_s": 0.0}  # fmt: skip
+                rec = {**asdict(spec), "ok": False, "error": f"harness: {err}"[:300], "exception": True, "wall_s": 0.0}
             rec["load_before"], rec["load_after"] = round(load0, 2), round(os.getloadavg()[0], 2)
             rec["attempt"] = attempt + 1
             busy = max(rec["load_before"], rec["load_after"]) > max_load
@@ -475,10 +547,12 @@ def run_grid(modes: Sequence[str], losses: Sequence[float], latencies: Sequence[
                 break
             log(f"  failed on a busy machine (load {rec['load_before']}/{rec['load_after']}): flying it again")
         rows.append(rec)
-        log(f"{mode:9s} loss {loss * 100:4.0f}% latency {lat:4.0f} ms: "
+        log(
+            f"{mode:9s} loss {loss * 100:4.0f}% latency {lat:4.0f} ms: "
             f"{'ok' if rec.get('ok') else 'FAILED ' + str(rec.get('error'))[:70]}, "
             f"att RMS {_fmt(rec.get('att_rms_deg'))} deg, pos RMS {_fmt(rec.get('pos_rms_m'), '.3f')} m, "
-            f"{rec['wall_s']} s")  # fmt: skip
+            f"{rec['wall_s']} s"
+        )
         (out / "link_faults.json").write_text(json.dumps(rows, indent=1))
         (out / "link_faults.md").write_text(format_table(rows) + "\n" + format_summary(rows))
     return rows
@@ -489,14 +563,18 @@ def format_summary(rows: Sequence[dict[str, Any]]) -> str:
     cells: dict[tuple[str, float, float], list[dict[str, Any]]] = {}
     for r in rows:
         cells.setdefault((r["mode"], r["loss"], r["latency_ms"]), []).append(r)
-    lines = ["| mode | loss % | latency ms | completed | median att RMS deg | median pos RMS m | why the others failed |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| mode | loss % | latency ms | completed | median att RMS deg | median pos RMS m | why the others failed |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for (mode, loss, lat), rs in cells.items():
         ok = [r for r in rs if r.get("ok")]
         med = lambda k: sorted(r[k] for r in ok)[len(ok) // 2] if ok else None  # noqa: E731
         why = sorted({clean_error(r.get("error") or "?").split(":")[0][:50] for r in rs if not r.get("ok")})
-        lines.append(f"| {mode} | {loss * 100:g} | {lat:g} | {len(ok)}/{len(rs)} | {_fmt(med('att_rms_deg'))} | "
-                     f"{_fmt(med('pos_rms_m'), '.3f')} | {'; '.join(why)} |")  # fmt: skip
+        lines.append(
+            f"| {mode} | {loss * 100:g} | {lat:g} | {len(ok)}/{len(rs)} | {_fmt(med('att_rms_deg'))} | "
+            f"{_fmt(med('pos_rms_m'), '.3f')} | {'; '.join(why)} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -512,13 +590,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true", help="keep the flights already in OUT/link_faults.json")
     p.add_argument("--max-load", type=float, default=1.5, help="wait for a load average below this (default 1.5)")
     p.add_argument("--max-wait", type=float, default=300.0, help="longest wait for it (s)")
-    p.add_argument("--stale-timeout", type=float, default=None,
-                   help="companion --stale-timeout (default: the companion's, 0.2 s); the study uses 1.0 on a "
-                        "shared machine so that scheduling stalls do not end flights (docs/reliability.md)")
+    p.add_argument(
+        "--stale-timeout",
+        type=float,
+        default=None,
+        help="companion --stale-timeout (default: the companion's, 0.2 s); the study uses 1.0 on a "
+        "shared machine so that scheduling stalls do not end flights (docs/reliability.md)",
+    )
     ns = p.parse_args(argv)
     extra = ("--stale-timeout", f"{ns.stale_timeout:g}") if ns.stale_timeout is not None else ()
-    rows = run_grid(ns.modes, [x / 100.0 for x in ns.loss], ns.latency, ns.duration, ns.out, ns.seed,
-                    max_load=ns.max_load, max_wait=ns.max_wait, companion_args=extra, seeds=ns.seeds, resume=ns.resume)
+    rows = run_grid(
+        ns.modes,
+        [x / 100.0 for x in ns.loss],
+        ns.latency,
+        ns.duration,
+        ns.out,
+        ns.seed,
+        max_load=ns.max_load,
+        max_wait=ns.max_wait,
+        companion_args=extra,
+        seeds=ns.seeds,
+        resume=ns.resume,
+    )
     print(format_table(rows))
     print(format_summary(rows))
     return 0 if all(r.get("ok") for r in rows) else 1

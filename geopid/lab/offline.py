@@ -33,9 +33,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,19 +50,18 @@ from companion.control.attitude_reference import (
 from companion.control.position import PositionController
 from companion.control.reference import Reference, make_reference
 from companion.metrics import METRIC_KEYS, steady_state_metrics
-from mixer import Airframe
-from mixer.airframe import default_airframe, load_airframe
-from mixer.allocation import Allocator
 from geopid.scenario import Scenario, ScenarioError, load_scenario
-from sim_bridge.plant import Quadrotor, SinusoidDisturbance, VehicleState
 from geopid.so3 import exp, matrix_from_euler_zyx
+from mixer import Airframe
+from mixer.airframe import resolve_airframe
+from mixer.allocation import Allocator
+from sim_bridge.plant import Quadrotor, SinusoidDisturbance, VehicleState
 
 Array = NDArray[np.float64]
 
 DIVERGED_POSITION_M = 100.0  # m from the reference: the flight is lost
 DIVERGED_RATE = 100.0  # rad/s body rate: the flight is lost
 DIVERGED_ATTITUDE_DEG = 90.0  # attitude error at the end above this: diverged (ARCHITECTURE.md section 8)
-
 
 
 @dataclass
@@ -138,10 +138,7 @@ class FlightResult:
 
 def scenario_airframe(sc: Scenario) -> Airframe:
     """The airframe of ``plant.airframe``: a bundled name or a path to a TOML file."""
-    name = sc.plant.airframe
-    if "/" in name or name.endswith(".toml"):
-        return load_airframe(name)
-    return default_airframe(name)
+    return resolve_airframe(sc.plant.airframe)
 
 
 def make_disturbance(sc: Scenario) -> SinusoidDisturbance | None:
@@ -194,8 +191,13 @@ def build(sc: Scenario, controller: Any = None) -> Components:
         ValueError: a value the components refuse (the message names it).
     """
     af = scenario_airframe(sc)
-    quad = Quadrotor(af, integrator=sc.plant.integrator, motor_time_constant=sc.plant.motor_time_constant,
-                     disturbance=make_disturbance(sc), ground=sc.plant.ground)  # fmt: skip
+    quad = Quadrotor(
+        af,
+        integrator=sc.plant.integrator,
+        motor_time_constant=sc.plant.motor_time_constant,
+        disturbance=make_disturbance(sc),
+        ground=sc.plant.ground,
+    )
     ref = make_reference(sc.reference)
     g = sc.control.position_gains
     pc = PositionController(af.mass, af.gravity, g.P, g.L_v, g.max_tilt_deg, g.min_thrust, g.max_thrust)
@@ -223,8 +225,14 @@ def _integrator_state(ctrl: Any) -> Any:
     return None
 
 
-def run_flight(sc: Scenario | str | Path, controller: Any = None, *, seed: int | None = None,
-               duration: float | None = None, overrides: Sequence[str] = ()) -> FlightResult:
+def run_flight(
+    sc: Scenario | str | Path,
+    controller: Any = None,
+    *,
+    seed: int | None = None,
+    duration: float | None = None,
+    overrides: Sequence[str] = (),
+) -> FlightResult:
     """Fly one scenario in-process and record it (module docstring).
 
     Args:
@@ -247,7 +255,14 @@ def run_flight(sc: Scenario | str | Path, controller: Any = None, *, seed: int |
     elif overrides:
         raise ValueError("run_flight: overrides apply only when the scenario is given by name or path")
     comp = build(sc, controller)
-    quad, ref, pc, ar, ctrl, alloc = comp.quad, comp.reference, comp.position, comp.attitude_reference, comp.controller, comp.allocator
+    quad, ref, pc, ar, ctrl, alloc = (
+        comp.quad,
+        comp.reference,
+        comp.position,
+        comp.attitude_reference,
+        comp.controller,
+        comp.allocator,
+    )
     if callable(getattr(ctrl, "reset", None)):
         ctrl.reset()
     rng = np.random.default_rng(sc.seed if seed is None else seed)
@@ -355,10 +370,10 @@ def run_flight(sc: Scenario | str | Path, controller: Any = None, *, seed: int |
             # ---- lost?
             pe = state.position - s.position  # type: ignore[union-attr]
             w = state.omega
-            if float(pe @ pe) > DIVERGED_POSITION_M ** 2:
+            if float(pe @ pe) > DIVERGED_POSITION_M**2:
                 diverged, reason = True, f"position error above {DIVERGED_POSITION_M} m at t = {k * h:.2f} s"
                 break
-            if float(w @ w) > DIVERGED_RATE ** 2:
+            if float(w @ w) > DIVERGED_RATE**2:
                 diverged, reason = True, f"body rate above {DIVERGED_RATE} rad/s at t = {k * h:.2f} s"
                 break
             if ground and state.position[2] >= 0.0 and s.position[2] < -0.1:  # type: ignore[union-attr]
@@ -377,12 +392,37 @@ def run_flight(sc: Scenario | str | Path, controller: Any = None, *, seed: int |
     w_err = om_[:n] - np.einsum("nji,nj->ni", Q, Od_)  # omega = Omega - Q^T Omega_d (paper (4))
     name = getattr(ctrl, "name", type(ctrl).__name__)
     return FlightResult(
-        scenario=sc.name, controller=str(name), actuation=sc.plant.actuation, physics_dt=h, control_dt=ctrl_dt,
-        duration=T, t=t_[:n], position=pos_[:n], velocity=vel_[:n], R=R_, omega=om_[:n], position_d=pd_[:n],
-        velocity_d=vd_[:n], yaw_d=yd_[:n], R_d=Rd_, Omega_d=Od_, dOmega_d=dOd_[:n], att_err_deg=ang,
-        omega_err=np.linalg.norm(w_err, axis=1), omega_err_vec=w_err, torque=tau_[:n], torque_delivered=taud_[:n],
-        thrust=f_[:n], thrust_delivered=fd_[:n], F_I=FI_[:n], motor_commands=u_[:n], saturated=sat_[:n],
-        position_saturated=psat_[:n], diverged=diverged, reason=reason, wall_time=wall,
+        scenario=sc.name,
+        controller=str(name),
+        actuation=sc.plant.actuation,
+        physics_dt=h,
+        control_dt=ctrl_dt,
+        duration=T,
+        t=t_[:n],
+        position=pos_[:n],
+        velocity=vel_[:n],
+        R=R_,
+        omega=om_[:n],
+        position_d=pd_[:n],
+        velocity_d=vd_[:n],
+        yaw_d=yd_[:n],
+        R_d=Rd_,
+        Omega_d=Od_,
+        dOmega_d=dOd_[:n],
+        att_err_deg=ang,
+        omega_err=np.linalg.norm(w_err, axis=1),
+        omega_err_vec=w_err,
+        torque=tau_[:n],
+        torque_delivered=taud_[:n],
+        thrust=f_[:n],
+        thrust_delivered=fd_[:n],
+        F_I=FI_[:n],
+        motor_commands=u_[:n],
+        saturated=sat_[:n],
+        position_saturated=psat_[:n],
+        diverged=diverged,
+        reason=reason,
+        wall_time=wall,
     )
 
 
@@ -403,8 +443,12 @@ def compute_metrics(result: FlightResult, window: float = 10.0) -> dict[str, Any
     the SITL flight so that the two compare like for like.
     """
     m = steady_state_metrics(
-        result.t, np.radians(result.att_err_deg), result.omega_err, result.pos_err,
-        np.linalg.norm(result.torque, axis=1), window,
+        result.t,
+        np.radians(result.att_err_deg),
+        result.omega_err,
+        result.pos_err,
+        np.linalg.norm(result.torque, axis=1),
+        window,
         t_end=result.duration - result.control_dt,
     )
     vals = m.as_dict()
@@ -412,8 +456,12 @@ def compute_metrics(result: FlightResult, window: float = 10.0) -> dict[str, Any
     return vals
 
 
-def fly(name_or_path: str | Path = "paper-helix", overrides: Sequence[str] = (), controller: Any = None,
-        seed: int | None = None) -> tuple[FlightResult, dict[str, Any]]:
+def fly(
+    name_or_path: str | Path = "paper-helix",
+    overrides: Sequence[str] = (),
+    controller: Any = None,
+    seed: int | None = None,
+) -> tuple[FlightResult, dict[str, Any]]:
     """Load, fly and measure a scenario: ``(result, metrics)``."""
     sc = load_scenario(name_or_path, overrides)
     res = run_flight(sc, controller, seed=seed)
@@ -421,9 +469,9 @@ def fly(name_or_path: str | Path = "paper-helix", overrides: Sequence[str] = (),
 
 
 __all__ = [
+    "METRIC_KEYS",
     "Components",
     "FlightResult",
-    "METRIC_KEYS",
     "ScenarioError",
     "build",
     "compute_metrics",

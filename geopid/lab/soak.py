@@ -39,12 +39,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import psutil
 
-import psutil  # noqa: E402
-
-from companion.daemon import ctl  # noqa: E402
-from companion.sitl import VehicleProcess, find_free_instance  # noqa: E402
-from geopid.lab.link_faults import MavWatch, start_companion, stop_process  # noqa: E402
+from companion.daemon import ctl
+from companion.sitl import VehicleProcess, find_free_instance
+from geopid.lab.link_faults import MavWatch, start_companion, stop_process
 
 # (scenario, mode, mission seconds): cycled in this order.
 DEFAULT_PLAN = (
@@ -120,9 +119,15 @@ def scan_log(path: Path, result: SoakResult) -> None:
     result.log_rows, result.nonfinite_rows, result.arms, result.disarms = rows, bad, arms, disarms
 
 
-def run_soak(out: Path, sim_seconds: float, plan: tuple[tuple[str, str, float], ...] = DEFAULT_PLAN,
-             instance: int | None = None, wall_limit: float | None = None, log=print,
-             settle_between: bool = True) -> SoakResult:
+def run_soak(
+    out: Path,
+    sim_seconds: float,
+    plan: tuple[tuple[str, str, float], ...] = DEFAULT_PLAN,
+    instance: int | None = None,
+    wall_limit: float | None = None,
+    log=print,
+    settle_between: bool = True,
+) -> SoakResult:
     """Fly the plan in a loop until ``sim_seconds`` of simulated time; returns the measurements.
 
     ``settle_between``: before the next ``fly``, wait until the daemon's status shows the vehicle
@@ -133,23 +138,36 @@ def run_soak(out: Path, sim_seconds: float, plan: tuple[tuple[str, str, float], 
     csv_path = out / "vehicle.csv"
     sock = out / "companion.sock"
     res = SoakResult()
-    vehicle = VehicleProcess(i, scenario="figure-eight", lockstep=True, extra_args=["--log", str(csv_path)],
-                             log_path=out / "vehicle.log")  # fmt: skip
+    vehicle = VehicleProcess(
+        i, scenario="figure-eight", lockstep=True, extra_args=["--log", str(csv_path)], log_path=out / "vehicle.log"
+    )
     daemon = None
     t0 = time.monotonic()
     wall_limit = wall_limit if wall_limit is not None else 3.0 * sim_seconds + 300.0
     try:
         vehicle.start()
         vehicle.wait_ready(20.0)
-        daemon = start_companion(["run", "--lockstep", "--url", vehicle.url, "--control", str(sock),
-                                  "--scenario", "figure-eight", "--quiet"], out / "companion.log")  # fmt: skip
+        daemon = start_companion(
+            [
+                "run",
+                "--lockstep",
+                "--url",
+                vehicle.url,
+                "--control",
+                str(sock),
+                "--scenario",
+                "figure-eight",
+                "--quiet",
+            ],
+            out / "companion.log",
+        )
         with MavWatch(i) as watch:
             deadline = time.monotonic() + 30.0
             while time.monotonic() < deadline:
                 try:
                     if ctl(sock, ["status"], 2.0).get("state") == "idle":
                         break
-                except Exception:  # noqa: BLE001 - not up yet
+                except Exception:
                     pass
                 time.sleep(0.2)
             else:
@@ -164,17 +182,29 @@ def run_soak(out: Path, sim_seconds: float, plan: tuple[tuple[str, str, float], 
                 done = ctl(sock, ["wait", f"{max(600.0, 20 * seconds):g}"], max(650.0, 20 * seconds + 50))
                 summary = (done or {}).get("summary") or {}
                 phases = [p["phase"] for p in summary.get("phases", [])]
-                res.flights.append({"n": k, "scenario": scenario, "mode": mode, "duration": seconds,
-                                    "ok": bool(summary.get("ok")), "error": summary.get("error", ""),
-                                    "att_rms_deg": summary.get("att_rms_deg"), "pos_rms_m": summary.get("pos_rms_m"),
-                                    "mission": "mission" in phases, "done": phases[-1:] == ["done"],
-                                    "sim_t_end": watch.sim_t})  # fmt: skip
+                res.flights.append(
+                    {
+                        "n": k,
+                        "scenario": scenario,
+                        "mode": mode,
+                        "duration": seconds,
+                        "ok": bool(summary.get("ok")),
+                        "error": summary.get("error", ""),
+                        "att_rms_deg": summary.get("att_rms_deg"),
+                        "pos_rms_m": summary.get("pos_rms_m"),
+                        "mission": "mission" in phases,
+                        "done": phases[-1:] == ["done"],
+                        "sim_t_end": watch.sim_t,
+                    }
+                )
                 for name, pid in (("vehicle", vehicle.proc.pid), ("companion", daemon.pid)):
                     res.rss.setdefault(name, []).append((watch.sim_t, _rss(pid)))
-                log(f"flight {k:3d} {scenario:12s} {mode:8s} {seconds:4.0f} s: "
+                log(
+                    f"flight {k:3d} {scenario:12s} {mode:8s} {seconds:4.0f} s: "
                     f"{'ok' if summary.get('ok') else 'FAILED ' + str(summary.get('error'))}; sim {watch.sim_t:7.1f} s, "
                     f"wall {time.monotonic() - t0:6.1f} s, RSS vehicle {res.rss['vehicle'][-1][1] / 1e6:.1f} MB "
-                    f"companion {res.rss['companion'][-1][1] / 1e6:.1f} MB")  # fmt: skip
+                    f"companion {res.rss['companion'][-1][1] / 1e6:.1f} MB"
+                )
                 if not summary.get("ok"):
                     res.problems.append(f"flight {k} failed: {summary.get('error')}")
                 k += 1
@@ -185,6 +215,7 @@ def run_soak(out: Path, sim_seconds: float, plan: tuple[tuple[str, str, float], 
                     def disarmed() -> bool:
                         st = ctl(sock, ["status"], 5.0)
                         return bool(st.get("vehicle")) and st["vehicle"].get("armed") is False
+
                     if not watch.wait(disarmed, 10.0, step=0.1):
                         res.problems.append(f"after flight {k - 1}: the daemon still sees the vehicle armed")
             res.sim_s = watch.sim_t
@@ -198,7 +229,7 @@ def run_soak(out: Path, sim_seconds: float, plan: tuple[tuple[str, str, float], 
                 res.problems.append(f"non-finite telemetry: {watch.nonfinite[:2]}")
         try:
             ctl(sock, ["quit"], 5.0)
-        except Exception:  # noqa: BLE001 - it may leave before answering
+        except Exception:
             pass
     finally:
         stop_process(daemon)
@@ -250,8 +281,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--sim-minutes", type=float, default=60.0, help="simulated flight time (default 60)")
-    p.add_argument("--back-to-back", action="store_true",
-                   help="start each flight as soon as the last one is done (no wait for the disarmed heartbeat)")
+    p.add_argument(
+        "--back-to-back",
+        action="store_true",
+        help="start each flight as soon as the last one is done (no wait for the disarmed heartbeat)",
+    )
     ns = p.parse_args(argv)
     res = run_soak(ns.out, ns.sim_minutes * 60.0, settle_between=not ns.back_to_back)
     problems = check(res)

@@ -47,12 +47,12 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mixer.airframe import Airframe
 from geopid.px4._checks import finite_vector, time_step
 from geopid.px4.attitude_control import AttitudeControl, AttitudeGains
 from geopid.px4.rate_control import RateControl, RateGains
 from geopid.px4.thrust_mapping import TorqueScaling, torque_scale
 from geopid.so3 import quat_from_matrix
+from mixer.airframe import Airframe
 
 Array = NDArray[np.float64]
 Feedforward = Literal["yaw", "body", "none"]

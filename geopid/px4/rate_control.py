@@ -101,8 +101,9 @@ class RateControl:
         self._sat_neg = np.zeros(3, dtype=bool)
         k = finite_vector(g.k, "rate gain K")
         # MulticopterRateControl::parameters_updated: K scales P, I and D.
-        self.set_gains(k * finite_vector(g.p, "rate P"), k * finite_vector(g.i, "rate I"),
-                       k * finite_vector(g.d, "rate D"))
+        self.set_gains(
+            k * finite_vector(g.p, "rate P"), k * finite_vector(g.i, "rate I"), k * finite_vector(g.d, "rate D")
+        )
         self.set_feed_forward_gain(g.ff)
         self.set_integrator_limit(g.integrator_limit)
 

@@ -32,6 +32,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from mixer.allocation import AIRMODES
+
 
 class ScenarioError(ValueError):
     """A wrong scenario file, name, override or value; the message names the key."""
@@ -49,7 +51,6 @@ OMEGA_D_METHODS = ("finite_difference", "analytic")
 HEADINGS = ("tangent", "fixed")
 ATTITUDE_KINDS = ("geometric_pid", "geometric_pd", "euler_pid", "euler_pid_unwrapped", "px4_cascade")
 VARIANTS = ("paper", "corrected")
-AIRMODES = ("off", "rp", "rpy")
 
 Vec3 = tuple[float, float, float]
 
@@ -276,8 +277,9 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _num(lo: float | None = None, hi: float | None = None, lo_open: bool = False,
-         hi_open: bool = False, unit: str = "") -> Checker:
+def _num(
+    lo: float | None = None, hi: float | None = None, lo_open: bool = False, hi_open: bool = False, unit: str = ""
+) -> Checker:
     """A finite number in the given range."""
 
     def rng() -> str:
@@ -344,8 +346,7 @@ def _enum(allowed: Sequence[str]) -> Checker:
     return check
 
 
-def _vec3(lo: float | None = None, lo_open: bool = False, unit: str = "",
-          scalar_ok: bool = False) -> Checker:
+def _vec3(lo: float | None = None, lo_open: bool = False, unit: str = "", scalar_ok: bool = False) -> Checker:
     """A list of 3 finite numbers (or a scalar, broadcast, if ``scalar_ok``)."""
     elem = _num(lo=lo, lo_open=lo_open, unit=unit)
 
@@ -553,7 +554,11 @@ def _cross_checks(sc: Scenario) -> None:
     ref = sc.reference
     if ref.kind == "waypoints" and len(ref.waypoints) < 1:
         raise ScenarioError("reference.waypoints: kind = 'waypoints' needs at least one waypoint [x, y, z(, yaw)]")
-    if sc.disturbance.kind == "sinusoid" and any(a != 0.0 for a in sc.disturbance.amplitude) and sc.disturbance.omega == 0.0:
+    if (
+        sc.disturbance.kind == "sinusoid"
+        and any(a != 0.0 for a in sc.disturbance.amplitude)
+        and sc.disturbance.omega == 0.0
+    ):
         raise ScenarioError("disturbance.omega: a sinusoid with a non-zero amplitude needs omega > 0 (rad/s)")
 
 
@@ -562,11 +567,17 @@ def _fill_defaults(data: dict[str, Any], sc: Scenario) -> dict[str, Any]:
     from dataclasses import asdict
 
     full = {
-        "name": sc.name, "description": sc.description, "duration": sc.duration,
-        "metrics_window": sc.metrics_window, "seed": sc.seed,
-        "plant": asdict(sc.plant), "disturbance": asdict(sc.disturbance),
-        "reference": asdict(sc.reference), "initial": asdict(sc.initial),
-        "noise": asdict(sc.noise), "control": asdict(sc.control),
+        "name": sc.name,
+        "description": sc.description,
+        "duration": sc.duration,
+        "metrics_window": sc.metrics_window,
+        "seed": sc.seed,
+        "plant": asdict(sc.plant),
+        "disturbance": asdict(sc.disturbance),
+        "reference": asdict(sc.reference),
+        "initial": asdict(sc.initial),
+        "noise": asdict(sc.noise),
+        "control": asdict(sc.control),
     }
 
     def listify(x: Any) -> Any:
@@ -579,8 +590,7 @@ def _fill_defaults(data: dict[str, Any], sc: Scenario) -> dict[str, Any]:
     return listify(full)
 
 
-def scenario_from_dict(data: Mapping[str, Any], source: str = "<memory>",
-                       overrides: Sequence[str] = ()) -> Scenario:
+def scenario_from_dict(data: Mapping[str, Any], source: str = "<memory>", overrides: Sequence[str] = ()) -> Scenario:
     """Validate a parsed scenario table (file contents with overrides applied).
 
     Raises:
@@ -643,7 +653,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
             parsed = value
         else:
             raise ScenarioError(
-                f"override {text!r}: {value!r} is not a TOML value (numbers 0.5, strings \"hover\", lists [1, 2, 3])"
+                f'override {text!r}: {value!r} is not a TOML value (numbers 0.5, strings "hover", lists [1, 2, 3])'
             ) from None
     return key.split("."), parsed
 
@@ -656,7 +666,9 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[s
     override or when the path goes through a non-table value.
     """
     if isinstance(overrides, str):
-        raise ScenarioError(f"overrides: expected a sequence of 'section.key=value' strings, got the string {overrides!r}")
+        raise ScenarioError(
+            f"overrides: expected a sequence of 'section.key=value' strings, got the string {overrides!r}"
+        )
     out = copy.deepcopy(dict(data))
     for text in overrides:
         path, value = parse_override(text)
@@ -664,9 +676,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[s
         for i, part in enumerate(path[:-1]):
             nxt = node.setdefault(part, {})
             if not isinstance(nxt, dict):
-                raise ScenarioError(
-                    f"override {text!r}: {'.'.join(path[: i + 1])} is a value ({nxt!r}), not a section"
-                )
+                raise ScenarioError(f"override {text!r}: {'.'.join(path[: i + 1])} is a value ({nxt!r}), not a section")
             node = nxt
         if isinstance(node.get(path[-1]), dict):
             raise ScenarioError(f"override {text!r}: {'.'.join(path)} is a section; set one of its keys")

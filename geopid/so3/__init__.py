@@ -13,6 +13,7 @@ Scalar functions take shape ``(3,)`` / ``(3, 3)`` arrays and are written for
 speed on one vehicle; the ``*_batch`` functions take a leading batch axis.
 """
 
+from geopid.so3.euler import euler_zyx_from_matrix, matrix_from_euler_zyx, wrap_angle
 from geopid.so3.maps import (
     angle,
     exp,
@@ -26,37 +27,36 @@ from geopid.so3.maps import (
     vee_batch,
 )
 from geopid.so3.quaternion import (
+    matrix_from_quat,
+    matrix_from_quat_batch,
     quat_conjugate,
     quat_from_matrix,
     quat_from_matrix_batch,
     quat_multiply,
     quat_normalize,
-    matrix_from_quat,
-    matrix_from_quat_batch,
     quat_wxyz_to_xyzw,
 )
-from geopid.so3.euler import euler_zyx_from_matrix, matrix_from_euler_zyx, wrap_angle
 
 __all__ = [
     "angle",
+    "euler_zyx_from_matrix",
     "exp",
     "exp_batch",
     "hat",
     "hat_batch",
     "log",
     "log_batch",
+    "matrix_from_euler_zyx",
+    "matrix_from_quat",
+    "matrix_from_quat_batch",
     "project_to_so3",
-    "vee",
-    "vee_batch",
     "quat_conjugate",
     "quat_from_matrix",
     "quat_from_matrix_batch",
     "quat_multiply",
     "quat_normalize",
-    "matrix_from_quat",
-    "matrix_from_quat_batch",
     "quat_wxyz_to_xyzw",
-    "euler_zyx_from_matrix",
-    "matrix_from_euler_zyx",
+    "vee",
+    "vee_batch",
     "wrap_angle",
 ]

@@ -67,8 +67,9 @@ def angle(r: Array) -> float:
     return math.atan2(math.sqrt(float(s @ s)), float(c))
 
 
-def log_entries(m00: float, m01: float, m02: float, m10: float, m11: float, m12: float,
-                m20: float, m21: float, m22: float) -> tuple[float, float, float] | None:
+def log_entries(
+    m00: float, m01: float, m02: float, m10: float, m11: float, m12: float, m20: float, m21: float, m22: float
+) -> tuple[float, float, float] | None:
     """:func:`log` of the matrix with these (float) entries, as 3 floats; None near pi.
 
     The hot-path form (no array in, floats out): the same operations in the same

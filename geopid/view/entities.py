@@ -252,8 +252,16 @@ PLOT_SERIES: dict[str, tuple[tuple[str, ...], tuple[tuple[int, int, int, int], .
     PLOT_SATURATED: (("saturated (0/1)",), ((255, 60, 60, 255),)),
 }
 
-_MOTOR_COLOURS = ((230, 80, 80, 255), (80, 200, 80, 255), (80, 140, 255, 255), (230, 200, 60, 255),
-                  (200, 90, 220, 255), (80, 210, 210, 255), (255, 150, 30, 255), (180, 180, 180, 255))
+_MOTOR_COLOURS = (
+    (230, 80, 80, 255),
+    (80, 200, 80, 255),
+    (80, 140, 255, 255),
+    (230, 200, 60, 255),
+    (200, 90, 220, 255),
+    (80, 210, 210, 255),
+    (255, 150, 30, 255),
+    (180, 180, 180, 255),
+)
 
 
 def motor_series(n: int, kind: str) -> tuple[tuple[str, ...], tuple[tuple[int, int, int, int], ...]]:
@@ -416,7 +424,11 @@ class FlightLayout:
             return
         self._static_done.add("world")
         rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
-        rec.log(GROUND, rr.LineStrips3D(ground_grid(self.ground_extent_m), colors=C_GROUND, radii=rr.Radius.ui_points(0.75)), static=True)
+        rec.log(
+            GROUND,
+            rr.LineStrips3D(ground_grid(self.ground_extent_m), colors=C_GROUND, radii=rr.Radius.ui_points(0.75)),
+            static=True,
+        )
         for entity, (names, colors) in PLOT_SERIES.items():
             rec.log(entity, rr.SeriesLines(names=list(names), colors=list(colors)), static=True)
         for entity, kind in ((PLOT_MOTOR_CMD, "cmd"), (PLOT_MOTOR_ACTUAL, "actual")):
@@ -507,7 +519,9 @@ class FlightLayout:
 
         keep = self._pose_vehicle.select(t)
         q = _stack([batch[i].q for i in keep]).reshape(-1, 4)
-        ok = np.all(np.isfinite(pos[keep]), axis=1) & np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 1e-9)
+        ok = (
+            np.all(np.isfinite(pos[keep]), axis=1) & np.all(np.isfinite(q), axis=1) & (np.linalg.norm(q, axis=1) > 1e-9)
+        )
         keep, q = keep[ok], q[ok]
         if len(keep):
             tk = t[keep]
@@ -563,13 +577,17 @@ class FlightLayout:
         keep = self._pose_control.select(t)
         pos_d = _stack([batch[i].position_d for i in keep]).reshape(-1, 3)
         q_d = _stack([batch[i].q_d for i in keep]).reshape(-1, 4)
-        ok = np.all(np.isfinite(pos_d), axis=1) & np.all(np.isfinite(q_d), axis=1) & (np.linalg.norm(q_d, axis=1) > 1e-9)
+        ok = (
+            np.all(np.isfinite(pos_d), axis=1) & np.all(np.isfinite(q_d), axis=1) & (np.linalg.norm(q_d, axis=1) > 1e-9)
+        )
         keep, pos_d, q_d = keep[ok], pos_d[ok], q_d[ok]
         if len(keep):
             tk = t[keep]
             idx = [rr.TimeColumn(TIMELINE, duration=tk)]
             rec.send_columns(
-                DESIRED, indexes=idx, columns=rr.Transform3D.columns(translation=pos_d, quaternion=so3.quat_wxyz_to_xyzw(q_d))
+                DESIRED,
+                indexes=idx,
+                columns=rr.Transform3D.columns(translation=pos_d, quaternion=so3.quat_wxyz_to_xyzw(q_d)),
             )
             self._count(DESIRED, len(keep))
             f = np.nan_to_num(thrust[keep]) * self.thrust_scale
@@ -578,7 +596,9 @@ class FlightLayout:
             rec.send_columns(
                 VEHICLE_THRUST,
                 indexes=idx,
-                columns=rr.Arrows3D.columns(origins=np.zeros((len(keep), 3)), vectors=vectors, colors=[C_THRUST] * len(keep)),
+                columns=rr.Arrows3D.columns(
+                    origins=np.zeros((len(keep), 3)), vectors=vectors, colors=[C_THRUST] * len(keep)
+                ),
             )
             self._count(VEHICLE_THRUST, len(keep))
             self._path_segment(rec, PATH_DESIRED, float(tk[-1]), pos_d, C_DESIRED)

@@ -175,7 +175,9 @@ class FlightRecorder:
 
             airframe = default_airframe()
         self.airframe = airframe
-        self._layout = E.FlightLayout.from_airframe(airframe, pose_rate_hz=pose_rate_hz, ground_extent_m=ground_extent_m)
+        self._layout = E.FlightLayout.from_airframe(
+            airframe, pose_rate_hz=pose_rate_hz, ground_extent_m=ground_extent_m
+        )
 
         if spec.is_off:
             self.sinks = OpenedSinks(spec=spec)
@@ -290,7 +292,11 @@ class FlightRecorder:
         if bad:
             if self._invalid == 0:
                 events.append(
-                    Event(self._last_t, f"flightview: motor vectors of the wrong length (airframe has {self._layout.n}); not plotted", "WARN")
+                    Event(
+                        self._last_t,
+                        f"flightview: motor vectors of the wrong length (airframe has {self._layout.n}); not plotted",
+                        "WARN",
+                    )
                 )
             self._invalid += bad
         if events:

@@ -81,7 +81,10 @@ def _wait(fn: Any, what: str, timeout_s: float, poll_s: float = 0.2) -> Any:
         except Exception as err:  # the viewer is still starting
             last = err
         time.sleep(poll_s)
-    raise TimeoutError(f"headless viewer: timed out after {timeout_s} s waiting for {what}" + (f" (last error: {last})" if last else ""))
+    raise TimeoutError(
+        f"headless viewer: timed out after {timeout_s} s waiting for {what}"
+        + (f" (last error: {last})" if last else "")
+    )
 
 
 class HeadlessViewer:
@@ -123,13 +126,18 @@ class HeadlessViewer:
         saved = os.environ.get("WGPU_BACKEND")
         os.environ["WGPU_BACKEND"] = saved or "vulkan"
         try:
-            self.client = ViewerClient.spawn(headless=True, port=self.port, hide_welcome_screen=True, executable_path=self.exe)
+            self.client = ViewerClient.spawn(
+                headless=True, port=self.port, hide_welcome_screen=True, executable_path=self.exe
+            )
         finally:
             if saved is None:
                 os.environ.pop("WGPU_BACKEND", None)
         try:
-            state = _wait(self.client.get_state, "the viewer to answer (is a Vulkan driver installed? "
-                          "Debian: apt-get install mesa-vulkan-drivers)", self.timeout_s)
+            state = _wait(
+                self.client.get_state,
+                "the viewer to answer (is a Vulkan driver installed? Debian: apt-get install mesa-vulkan-drivers)",
+                self.timeout_s,
+            )
         except BaseException:
             self.close()
             raise
@@ -168,7 +176,11 @@ class HeadlessViewer:
                 return None
             for rec in st.recordings:
                 for tl in rec.timelines:
-                    if tl.name == TIMELINE and tl.end is not None and (min_end_s is None or tl.end / 1e9 >= min_end_s - 1e-9):
+                    if (
+                        tl.name == TIMELINE
+                        and tl.end is not None
+                        and (min_end_s is None or tl.end / 1e9 >= min_end_s - 1e-9)
+                    ):
                         return rec.store_id, tl.start / 1e9, tl.end / 1e9
             return None
 
@@ -257,8 +269,9 @@ def screenshot_recordings(
     """
     with HeadlessViewer(timeout_s=timeout_s, rerun_exe=rerun_exe) as viewer:
         viewer.open(paths)
-        return viewer.screenshot(out_png, time_s=time_s, view_shots=view_shots,
-                                 hide_side_panels=hide_side_panels, settle_s=settle_s)
+        return viewer.screenshot(
+            out_png, time_s=time_s, view_shots=view_shots, hide_side_panels=hide_side_panels, settle_s=settle_s
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -57,7 +57,7 @@ SPEC_HELP = (
 _KEYWORDS = ("off", "auto", "spawn", "serve", "save", "connect")
 # Split on '+' only where a keyword follows, so 'rerun+http://...' and paths with
 # '+' in them survive.
-_SPLIT_RE = re.compile(r"\s*\+\s*(?=(?:%s)\b)" % "|".join(_KEYWORDS))
+_SPLIT_RE = re.compile(r"\s*\+\s*(?=(?:{})\b)".format("|".join(_KEYWORDS)))
 _URL_RE = re.compile(r"^rerun(\+https?)?://[^/\s:]+(:\d+)?/proxy$")
 
 
@@ -128,7 +128,7 @@ class SinkSpec:
     def resolve(
         self,
         env: Mapping[str, str] | None = None,
-        rerun_exe: str | None | Callable[[], str | None] = None,
+        rerun_exe: str | Callable[[], str | None] | None = None,
         platform: str | None = None,
     ) -> SinkSpec:
         """Turn ``auto`` into concrete sinks; other specs are returned unchanged.
@@ -408,7 +408,11 @@ def _start_web_viewer(exe: str, host: str, web_port: int, grpc_url: str) -> tupl
     env = dict(os.environ, RERUN_APP_ONLY="true")  # no analytics banner from a helper process
     group = real is None and os.name == "posix"
     proc = subprocess.Popen(
-        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+        cmd,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
         start_new_session=group,
     )
     return proc, group

@@ -25,13 +25,13 @@ from sim_bridge.plant.rotation import (
 from sim_bridge.plant.state import VehicleState
 
 __all__ = [
-    "VehicleState",
-    "Quadrotor",
-    "SinusoidDisturbance",
-    "disturbance_from_table",
     "INTEGRATORS",
-    "RotationIntegrator",
-    "PaperExplicit",
     "LieGroupVariational",
+    "PaperExplicit",
+    "Quadrotor",
+    "RotationIntegrator",
+    "SinusoidDisturbance",
+    "VehicleState",
+    "disturbance_from_table",
     "make_rotation_integrator",
 ]

@@ -14,16 +14,16 @@ NED, body FRD, ``R`` body to world, SI).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from geopid.so3.euler import matrix_from_euler_zyx
 from mixer.airframe import Airframe
 from mixer.thrust_curve import command_to_thrust
-from geopid.so3.euler import matrix_from_euler_zyx
-
 from sim_bridge.plant.disturbance import DisturbanceLike, SinusoidDisturbance
 from sim_bridge.plant.quadrotor import Quadrotor, check_step, lag_factors
 from sim_bridge.plant.state import VehicleState
@@ -123,12 +123,18 @@ class BatchState:
         return VehicleState(self.t, self.position[i], self.velocity[i], self.R[i], self.omega[i], self.motors[i])
 
     @classmethod
-    def _unchecked(cls, t: float, position: Array, velocity: Array, R: Array, omega: Array,
-                   motors: Array) -> BatchState:  # fmt: skip
+    def _unchecked(
+        cls, t: float, position: Array, velocity: Array, R: Array, omega: Array, motors: Array
+    ) -> BatchState:
         """Fast constructor for the plant's own (already checked) output: freezes, no copies."""
         self = object.__new__(cls)
-        for name, arr in (("position", position), ("velocity", velocity), ("R", R), ("omega", omega),
-                          ("motors", motors)):  # fmt: skip
+        for name, arr in (
+            ("position", position),
+            ("velocity", velocity),
+            ("R", R),
+            ("omega", omega),
+            ("motors", motors),
+        ):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "t", t)
@@ -148,9 +154,15 @@ class BatchQuadrotor:
         ground: model the ground plane ``z = 0``.
     """
 
-    def __init__(self, airframe: Airframe, n: int, integrator: str = "paper",
-                 motor_time_constant: float | None = None, disturbance: DisturbanceLike = None,
-                 ground: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        airframe: Airframe,
+        n: int,
+        integrator: str = "paper",
+        motor_time_constant: float | None = None,
+        disturbance: DisturbanceLike = None,
+        ground: bool = True,
+    ) -> None:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n: expected a vehicle count >= 1, got {n!r}")
         # The single-vehicle plant validates the parameters and holds B, the
@@ -178,9 +190,16 @@ class BatchQuadrotor:
         """(N, n) commands that hover every vehicle level (rows of :meth:`Quadrotor.hover_commands`)."""
         return np.tile(self._single.hover_commands(), (self.n, 1))
 
-    def initial_states(self, positions: ArrayLike, yaw: ArrayLike = 0.0, *, velocities: ArrayLike | None = None,
-                       omegas: ArrayLike | None = None, motors: ArrayLike | None = None,
-                       t: float = 0.0) -> BatchState:  # fmt: skip
+    def initial_states(
+        self,
+        positions: ArrayLike,
+        yaw: ArrayLike = 0.0,
+        *,
+        velocities: ArrayLike | None = None,
+        omegas: ArrayLike | None = None,
+        motors: ArrayLike | None = None,
+        t: float = 0.0,
+    ) -> BatchState:
         """States at ``positions`` (N, 3) m NED, level, headings ``yaw`` (N,) or scalar (rad), at rest.
 
         ``motors`` (N, n): ``None`` gives, per vehicle, the hover thrust in the
@@ -276,7 +295,9 @@ class BatchQuadrotor:
             return np.array(dist.value_floats(states.t))
         d = np.asarray(dist(states.t, states), dtype=float)
         if d.shape not in ((3,), (self.n, 3)) or not np.all(np.isfinite(d)):
-            raise ValueError(f"disturbance(t={states.t}) must return (3,) or ({self.n}, 3) finite N m, got shape {d.shape}")
+            raise ValueError(
+                f"disturbance(t={states.t}) must return (3,) or ({self.n}, 3) finite N m, got shape {d.shape}"
+            )
         return d
 
     def _advance(self, states: BatchState, force: Array, torque: Array, h: float, motors_next: Array) -> BatchState:
@@ -286,7 +307,10 @@ class BatchQuadrotor:
         # Component views; contiguous when the state came from this plant (see _pack).
         r = tuple(R[:, i, k] for i in range(3) for k in range(3))
         r1, w1 = self.rotation.step_components(
-            r, (w[:, 0], w[:, 1], w[:, 2]), (torque[:, 0], torque[:, 1], torque[:, 2]), h  # type: ignore[arg-type]
+            r,
+            (w[:, 0], w[:, 1], w[:, 2]),
+            (torque[:, 0], torque[:, 1], torque[:, 2]),
+            h,  # type: ignore[arg-type]
         )
 
         # Translation, semi-implicit Euler with R_k (quadrotor.py, step 5).

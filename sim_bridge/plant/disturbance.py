@@ -18,8 +18,9 @@ and holds it over the step with the control torque.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Union
+from typing import Any, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -59,8 +60,9 @@ class SinusoidDisturbance:
     omega: tuple[float, float, float]
     phase: tuple[float, float, float]
 
-    def __init__(self, constant: ArrayLike = 0.0, amplitude: ArrayLike = 0.0, omega: ArrayLike = 0.0,
-                 phase: ArrayLike = 0.0) -> None:  # fmt: skip
+    def __init__(
+        self, constant: ArrayLike = 0.0, amplitude: ArrayLike = 0.0, omega: ArrayLike = 0.0, phase: ArrayLike = 0.0
+    ) -> None:
         object.__setattr__(self, "constant", _three(constant, "constant"))
         object.__setattr__(self, "amplitude", _three(amplitude, "amplitude"))
         object.__setattr__(self, "omega", _three(omega, "omega"))

@@ -47,17 +47,17 @@ section 8) and ``motors`` is carried over unchanged.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from operator import mul
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from geopid.so3.euler import matrix_from_euler_zyx
 from mixer.airframe import Airframe
 from mixer.effectiveness import effectiveness_matrix
 from mixer.thrust_curve import command_to_thrust, thrust_to_command
-from geopid.so3.euler import matrix_from_euler_zyx
-
 from sim_bridge.plant.disturbance import DisturbanceLike, SinusoidDisturbance
 from sim_bridge.plant.rotation import INTEGRATORS, RotationIntegrator, make_rotation_integrator
 from sim_bridge.plant.state import VehicleState
@@ -135,8 +135,14 @@ class Quadrotor:
             or a disturbance that is neither ``None`` nor callable.
     """
 
-    def __init__(self, airframe: Airframe, integrator: str = "paper", motor_time_constant: float | None = None,
-                 disturbance: DisturbanceLike = None, ground: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        airframe: Airframe,
+        integrator: str = "paper",
+        motor_time_constant: float | None = None,
+        disturbance: DisturbanceLike = None,
+        ground: bool = True,
+    ) -> None:
         if not isinstance(airframe, Airframe):
             raise ValueError(f"airframe: expected a mixer.Airframe, got {type(airframe).__name__}")
         self.airframe = airframe
@@ -192,17 +198,26 @@ class Quadrotor:
         if residual > _HOVER_RESIDUAL:
             raise ValueError(f"airframe {self.airframe.name!r} cannot hover level: wrench residual {residual:.3g}")
         if np.any(t < 0.0) or np.any(t > 1.0):
-            raise ValueError(f"airframe {self.airframe.name!r} cannot hover: normalized thrusts {t.tolist()} outside [0, 1]")
+            raise ValueError(
+                f"airframe {self.airframe.name!r} cannot hover: normalized thrusts {t.tolist()} outside [0, 1]"
+            )
         return t
 
     def hover_commands(self) -> Array:
         """Commands ``u`` (n,) whose thrust (through the thrust curve) hovers the vehicle level."""
         return np.asarray(thrust_to_command(self.hover_thrust(), self._fac), dtype=float)
 
-    def initial_state(self, position: ArrayLike = (0.0, 0.0, 0.0), yaw: float = 0.0, *,
-                      velocity: ArrayLike = (0.0, 0.0, 0.0), omega: ArrayLike = (0.0, 0.0, 0.0),
-                      R: ArrayLike | None = None, motors: ArrayLike | None = None,
-                      t: float = 0.0) -> VehicleState:  # fmt: skip
+    def initial_state(
+        self,
+        position: ArrayLike = (0.0, 0.0, 0.0),
+        yaw: float = 0.0,
+        *,
+        velocity: ArrayLike = (0.0, 0.0, 0.0),
+        omega: ArrayLike = (0.0, 0.0, 0.0),
+        R: ArrayLike | None = None,
+        motors: ArrayLike | None = None,
+        t: float = 0.0,
+    ) -> VehicleState:
         """A state at ``position`` (m, NED) with heading ``yaw`` (rad), level unless ``R`` is given.
 
         Args:
@@ -311,8 +326,18 @@ class Quadrotor:
             out.append(0.0 if x < 0.0 else (1.0 if x > 1.0 else x))
         return out
 
-    def _advance(self, state: VehicleState, fx: float, fy: float, fz: float, tx: float, ty: float, tz: float,
-                 h: float, motors_next: Sequence[float]) -> VehicleState:  # fmt: skip
+    def _advance(
+        self,
+        state: VehicleState,
+        fx: float,
+        fy: float,
+        fz: float,
+        tx: float,
+        ty: float,
+        tz: float,
+        h: float,
+        motors_next: Sequence[float],
+    ) -> VehicleState:
         """Rigid-body step under body force ``(fx, fy, fz)`` N and torque ``(tx, ty, tz)`` N m."""
         p = state.position.tolist()
         v = state.velocity.tolist()
@@ -373,4 +398,4 @@ def _disturbance_value(dist: Any, t: float, state: Any) -> tuple[float, float, f
     return float(d[0]), float(d[1]), float(d[2])
 
 
-__all__ = ["Quadrotor", "INTEGRATORS", "check_step", "lag_factors"]
+__all__ = ["INTEGRATORS", "Quadrotor", "check_step", "lag_factors"]

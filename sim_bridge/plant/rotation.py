@@ -53,7 +53,8 @@ alike, so the single and batch plants agree to round-off.
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -94,10 +95,16 @@ def _rotation_entries(f0: Any, f1: Any, f2: Any, a: Any, b: Any) -> Mat9:
     a0, a1, a2 = a * f0, a * f1, a * f2
     s0, s1, s2 = f0 * f0, f1 * f1, f2 * f2
     return (
-        1.0 - b * (s1 + s2), b01 - a2, b02 + a1,
-        b01 + a2, 1.0 - b * (s0 + s2), b12 - a0,
-        b02 - a1, b12 + a0, 1.0 - b * (s0 + s1),
-    )  # fmt: skip
+        1.0 - b * (s1 + s2),
+        b01 - a2,
+        b02 + a1,
+        b01 + a2,
+        1.0 - b * (s0 + s2),
+        b12 - a0,
+        b02 - a1,
+        b12 + a0,
+        1.0 - b * (s0 + s1),
+    )
 
 
 def _mat_mul(r: Mat9, f: Mat9) -> Mat9:
@@ -105,10 +112,16 @@ def _mat_mul(r: Mat9, f: Mat9) -> Mat9:
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     f00, f01, f02, f10, f11, f12, f20, f21, f22 = f
     return (
-        r00 * f00 + r01 * f10 + r02 * f20, r00 * f01 + r01 * f11 + r02 * f21, r00 * f02 + r01 * f12 + r02 * f22,
-        r10 * f00 + r11 * f10 + r12 * f20, r10 * f01 + r11 * f11 + r12 * f21, r10 * f02 + r11 * f12 + r12 * f22,
-        r20 * f00 + r21 * f10 + r22 * f20, r20 * f01 + r21 * f11 + r22 * f21, r20 * f02 + r21 * f12 + r22 * f22,
-    )  # fmt: skip
+        r00 * f00 + r01 * f10 + r02 * f20,
+        r00 * f01 + r01 * f11 + r02 * f21,
+        r00 * f02 + r01 * f12 + r02 * f22,
+        r10 * f00 + r11 * f10 + r12 * f20,
+        r10 * f01 + r11 * f11 + r12 * f21,
+        r10 * f02 + r11 * f12 + r12 * f22,
+        r20 * f00 + r21 * f10 + r22 * f20,
+        r20 * f01 + r21 * f11 + r22 * f21,
+        r20 * f02 + r21 * f12 + r22 * f22,
+    )
 
 
 def _mat_vec(m: Mat9, x0: Any, x1: Any, x2: Any) -> tuple[Any, Any, Any]:
@@ -148,8 +161,9 @@ def _full_vec(m: Mat9) -> MatVec:
     return apply
 
 
-def _paper_update(r: Mat9, w: Sequence[Any], tau: Sequence[Any], h: float, jv: MatVec, j_inv_v: MatVec,
-                  a: Any, b: Any) -> tuple[Mat9, tuple[Any, Any, Any]]:  # fmt: skip
+def _paper_update(
+    r: Mat9, w: Sequence[Any], tau: Sequence[Any], h: float, jv: MatVec, j_inv_v: MatVec, a: Any, b: Any
+) -> tuple[Mat9, tuple[Any, Any, Any]]:
     """Paper section 5.1 given the Rodrigues coefficients ``a, b`` of ``f = h Omega``."""
     w0, w1, w2 = w
     f = _rotation_entries(h * w0, h * w1, h * w2, a, b)  # F_k = exp(h Omega_k^)
@@ -159,8 +173,9 @@ def _paper_update(r: Mat9, w: Sequence[Any], tau: Sequence[Any], h: float, jv: M
     return _mat_mul(r, f), j_inv_v(q0, q1, q2)  # R_k F_k, J^-1 (J Omega_{k+1})
 
 
-def _lgvi_residual_and_jacobian(a: Sequence[Any], f: Sequence[Any], j: Mat9,
-                                jv: MatVec) -> tuple[tuple[Any, Any, Any], Mat9]:  # fmt: skip
+def _lgvi_residual_and_jacobian(
+    a: Sequence[Any], f: Sequence[Any], j: Mat9, jv: MatVec
+) -> tuple[tuple[Any, Any, Any], Mat9]:
     """(L4): ``phi(f) = a + a x f + (a.f) f - 2 J f`` and ``d phi/df = a^ + (a.f) I + f a^T - 2 J``."""
     a0, a1, a2 = a
     f0, f1, f2 = f
@@ -172,10 +187,16 @@ def _lgvi_residual_and_jacobian(a: Sequence[Any], f: Sequence[Any], j: Mat9,
         a2 + (a0 * f1 - a1 * f0) + af * f2 - 2.0 * jf2,
     )
     jac = (
-        af + f0 * a0 - 2.0 * j[0], -a2 + f0 * a1 - 2.0 * j[1], a1 + f0 * a2 - 2.0 * j[2],
-        a2 + f1 * a0 - 2.0 * j[3], af + f1 * a1 - 2.0 * j[4], -a0 + f1 * a2 - 2.0 * j[5],
-        -a1 + f2 * a0 - 2.0 * j[6], a0 + f2 * a1 - 2.0 * j[7], af + f2 * a2 - 2.0 * j[8],
-    )  # fmt: skip
+        af + f0 * a0 - 2.0 * j[0],
+        -a2 + f0 * a1 - 2.0 * j[1],
+        a1 + f0 * a2 - 2.0 * j[2],
+        a2 + f1 * a0 - 2.0 * j[3],
+        af + f1 * a1 - 2.0 * j[4],
+        -a0 + f1 * a2 - 2.0 * j[5],
+        -a1 + f2 * a0 - 2.0 * j[6],
+        a0 + f2 * a1 - 2.0 * j[7],
+        af + f2 * a2 - 2.0 * j[8],
+    )
     return phi, jac
 
 
@@ -194,8 +215,9 @@ def _solve3(m: Mat9, y0: Any, y1: Any, y2: Any) -> tuple[Any, Any, Any]:
     )
 
 
-def _lgvi_finish(r: Mat9, w: Sequence[Any], tau: Sequence[Any], h: float, jv: MatVec, j_inv_v: MatVec,
-                 f: Sequence[Any], c: Any) -> tuple[Mat9, tuple[Any, Any, Any]]:  # fmt: skip
+def _lgvi_finish(
+    r: Mat9, w: Sequence[Any], tau: Sequence[Any], h: float, jv: MatVec, j_inv_v: MatVec, f: Sequence[Any], c: Any
+) -> tuple[Mat9, tuple[Any, Any, Any]]:
     """(L2)-(L3) given the converged Cayley vector ``f``, ``c = 2/(1+|f|^2)``, moment held: ``M_k = M_{k+1} = tau``."""
     w0, w1, w2 = w
     fm = _rotation_entries(f[0], f[1], f[2], c, c)  # F_k = Cayley(f)
@@ -284,13 +306,15 @@ class RotationIntegrator:
         r1, w1 = self.step_floats(r.ravel().tolist(), w.tolist(), tau.tolist(), hf)
         return np.array(r1).reshape(3, 3), np.array(w1)
 
-    def step_floats(self, r: Sequence[float], w: Sequence[float], tau: Sequence[float],
-                    h: float) -> tuple[Mat9, tuple[float, float, float]]:  # fmt: skip
+    def step_floats(
+        self, r: Sequence[float], w: Sequence[float], tau: Sequence[float], h: float
+    ) -> tuple[Mat9, tuple[float, float, float]]:
         """Hot-path step on Python floats: ``r`` 9 row-major entries, ``w``, ``tau`` 3 each. Unchecked."""
         raise NotImplementedError
 
-    def step_components(self, r: Mat9, w: Sequence[Array], tau: Sequence[Array],
-                        h: float) -> tuple[Mat9, tuple[Array, Array, Array]]:  # fmt: skip
+    def step_components(
+        self, r: Mat9, w: Sequence[Array], tau: Sequence[Array], h: float
+    ) -> tuple[Mat9, tuple[Array, Array, Array]]:
         """Batch step on component arrays (each shape (N,)): ``r`` 9 row-major entries of ``R``.
 
         Unchecked. Contiguous component arrays are about 2.5x faster than
@@ -313,7 +337,9 @@ class RotationIntegrator:
         tau = _check_array(torque, (n, 3), "torque")
         r1, w1 = self.step_components(
             tuple(r[:, i, k] for i in range(3) for k in range(3)),  # type: ignore[arg-type]
-            (w[:, 0], w[:, 1], w[:, 2]), (tau[:, 0], tau[:, 1], tau[:, 2]), hf,
+            (w[:, 0], w[:, 1], w[:, 2]),
+            (tau[:, 0], tau[:, 1], tau[:, 2]),
+            hf,
         )
         return np.stack(r1, axis=-1).reshape(n, 3, 3), np.stack(w1, axis=-1)
 
@@ -332,8 +358,9 @@ class PaperExplicit(RotationIntegrator):
 
     name = "paper"
 
-    def step_floats(self, r: Sequence[float], w: Sequence[float], tau: Sequence[float],
-                    h: float) -> tuple[Mat9, tuple[float, float, float]]:  # fmt: skip
+    def step_floats(
+        self, r: Sequence[float], w: Sequence[float], tau: Sequence[float], h: float
+    ) -> tuple[Mat9, tuple[float, float, float]]:
         w0, w1, w2 = w
         th2 = h * h * (w0 * w0 + w1 * w1 + w2 * w2)
         if th2 < _SMALL_ANGLE2:
@@ -345,8 +372,9 @@ class PaperExplicit(RotationIntegrator):
             b = (1.0 - math.cos(th)) / th2
         return _paper_update(tuple(r), w, tau, h, self._jv, self._j_inv_v, a, b)  # type: ignore[arg-type]
 
-    def step_components(self, r: Mat9, w: Sequence[Array], tau: Sequence[Array],
-                        h: float) -> tuple[Mat9, tuple[Array, Array, Array]]:  # fmt: skip
+    def step_components(
+        self, r: Mat9, w: Sequence[Array], tau: Sequence[Array], h: float
+    ) -> tuple[Mat9, tuple[Array, Array, Array]]:
         w0, w1, w2 = w
         th2 = (h * h) * (w0 * w0 + w1 * w1 + w2 * w2)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -376,8 +404,9 @@ class LieGroupVariational(RotationIntegrator):
 
     name = "lgvi"
 
-    def step_floats(self, r: Sequence[float], w: Sequence[float], tau: Sequence[float],
-                    h: float) -> tuple[Mat9, tuple[float, float, float]]:  # fmt: skip
+    def step_floats(
+        self, r: Sequence[float], w: Sequence[float], tau: Sequence[float], h: float
+    ) -> tuple[Mat9, tuple[float, float, float]]:
         j, jv = self._j, self._jv
         w0, w1, w2 = w
         p0, p1, p2 = jv(w0, w1, w2)
@@ -405,8 +434,9 @@ class LieGroupVariational(RotationIntegrator):
         c = 2.0 / (1.0 + f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         return _lgvi_finish(tuple(r), w, tau, h, jv, self._j_inv_v, f, c)  # type: ignore[arg-type]
 
-    def step_components(self, r: Mat9, w: Sequence[Array], tau: Sequence[Array],
-                        h: float) -> tuple[Mat9, tuple[Array, Array, Array]]:  # fmt: skip
+    def step_components(
+        self, r: Mat9, w: Sequence[Array], tau: Sequence[Array], h: float
+    ) -> tuple[Mat9, tuple[Array, Array, Array]]:
         j, jv = self._j, self._jv
         n = np.shape(w[0])[0]
         p0, p1, p2 = jv(*w)

@@ -7,8 +7,8 @@ vectors to world vectors, SI units.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -99,9 +99,7 @@ class VehicleState:
         return int(self.motors.shape[0])
 
     @classmethod
-    def _from_floats(
-        cls, t: float, pos_vel_r_omega: Sequence[float], motors: Sequence[float]
-    ) -> VehicleState:
+    def _from_floats(cls, t: float, pos_vel_r_omega: Sequence[float], motors: Sequence[float]) -> VehicleState:
         """Unchecked fast constructor used by the plant's hot path.
 
         ``pos_vel_r_omega`` is 18 floats: position (3), velocity (3), R row-major

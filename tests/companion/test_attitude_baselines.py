@@ -17,10 +17,10 @@ from companion.control.attitude import (
     Px4CascadeAttitude,
     make_attitude_controller,
 )
-from mixer.airframe import default_airframe
 from geopid.scenario import load_scenario
-from sim_bridge.plant import Quadrotor
 from geopid.so3 import angle, euler_zyx_from_matrix, exp, matrix_from_euler_zyx
+from mixer.airframe import default_airframe
+from sim_bridge.plant import Quadrotor
 
 AF = default_airframe()
 SC = load_scenario("paper-helix")
@@ -101,7 +101,7 @@ def test_euler_wrapped_crosses_seam_the_short_way() -> None:
     travel = math.degrees(np.unwrap(out["yaw"])[-1] - out["yaw"][0])
     assert travel == pytest.approx(2.0, abs=0.1)
     assert np.min(np.abs(out["yaw"])) > math.radians(175.0)  # never left the neighbourhood of 180
-    assert np.all(out["err"][int(1.0 / DT):] < 0.1)
+    assert np.all(out["err"][int(1.0 / DT) :] < 0.1)
 
 
 def test_euler_unwrapped_goes_the_long_way_round() -> None:
@@ -112,9 +112,11 @@ def test_euler_unwrapped_goes_the_long_way_round() -> None:
     first_second = slice(0, int(1.0 / DT))
     assert np.min(np.abs(out["yaw"][first_second])) < math.radians(5.0)  # passed yaw ~ 0: the long way
     assert math.degrees(yaw_u[int(1.0 / DT)] - yaw_u[0]) < -300.0
-    assert np.max(out["err"][-int(1.0 / DT):]) > 30.0  # still far off after 3-4 s
-    print(f"unwrapped: yaw travel in 4 s {math.degrees(yaw_u[-1] - yaw_u[0]):.0f} deg, "
-          f"max |tau| {np.max(out['tau_max']):.0f} N m")
+    assert np.max(out["err"][-int(1.0 / DT) :]) > 30.0  # still far off after 3-4 s
+    print(
+        f"unwrapped: yaw travel in 4 s {math.degrees(yaw_u[-1] - yaw_u[0]):.0f} deg, "
+        f"max |tau| {np.max(out['tau_max']):.0f} N m"
+    )
 
 
 def test_euler_moving_heading_across_seam() -> None:
@@ -128,7 +130,7 @@ def test_euler_moving_heading_across_seam() -> None:
     res = {}
     for name in ("euler_pid", "euler_pid_unwrapped", "geometric_pid"):
         out = fly(make_attitude_controller(SC.control, AF, name=name), ref_fn(0.0).R_d, ref_fn, 3.0)
-        res[name] = float(np.max(out["err"][int(0.5 / DT):]))
+        res[name] = float(np.max(out["err"][int(0.5 / DT) :]))
     assert res["euler_pid"] < 1.0 and res["geometric_pid"] < 1.0
     assert res["euler_pid_unwrapped"] > 5.0
     print(f"moving heading across the seam, max error after 0.5 s (deg): {res}")

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
 m = mavutil.mavlink
 COMPANION = [str(Path(sys.executable).parent / "companion")]
@@ -28,8 +28,9 @@ def _free_udp_port() -> int:
 
 
 def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(COMPANION + list(args), capture_output=True, text=True, timeout=timeout,
-                          stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        COMPANION + list(args), capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL
+    )
 
 
 def _one_error_line(err: str) -> str:
@@ -97,19 +98,33 @@ class RefusingAutopilot(threading.Thread):
         while not self.stop.is_set():
             now = time.monotonic()
             if now - last_hb > 0.5:
-                self.conn.mav.heartbeat_send(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, (4 << 16) | (3 << 24),
-                                             m.MAV_STATE_STANDBY)
+                self.conn.mav.heartbeat_send(
+                    m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, (4 << 16) | (3 << 24), m.MAV_STATE_STANDBY
+                )
                 last_hb = now
-            self.conn.mav.odometry_send(int((now - t0) * 1e6), m.MAV_FRAME_LOCAL_NED, m.MAV_FRAME_LOCAL_NED,
-                                        0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                                        nan21, nan21)
+            self.conn.mav.odometry_send(
+                int((now - t0) * 1e6),
+                m.MAV_FRAME_LOCAL_NED,
+                m.MAV_FRAME_LOCAL_NED,
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                nan21,
+                nan21,
+            )
             while (msg := self.conn.recv_msg()) is not None:
                 if msg.get_type() != "COMMAND_LONG":
                     continue
                 if msg.command == m.MAV_CMD_DO_SET_MODE:
                     self.refused += 1
-                    self.conn.mav.statustext_send(m.MAV_SEVERITY_CRITICAL,
-                                                  b"Switching to Offboard not possible: test")
+                    self.conn.mav.statustext_send(m.MAV_SEVERITY_CRITICAL, b"Switching to Offboard not possible: test")
                     result = m.MAV_RESULT_TEMPORARILY_REJECTED
                 else:
                     result = m.MAV_RESULT_ACCEPTED
@@ -122,9 +137,20 @@ def test_every_refusal_is_shown_and_the_flight_fails(tmp_path: Path) -> None:
     fake = RefusingAutopilot(port)
     fake.start()
     try:
-        r = run_cli("fly", "--url", f"udpin://127.0.0.1:{port}", "--scenario", "hover", "--rate", "50",
-                    "--stale-timeout", "1.0",  # the fake is a thread in a busy test process
-                    "--report", str(tmp_path / "r.json"), timeout=60)
+        r = run_cli(
+            "fly",
+            "--url",
+            f"udpin://127.0.0.1:{port}",
+            "--scenario",
+            "hover",
+            "--rate",
+            "50",
+            "--stale-timeout",
+            "1.0",  # the fake is a thread in a busy test process
+            "--report",
+            str(tmp_path / "r.json"),
+            timeout=60,
+        )
     finally:
         fake.stop.set()
         fake.join(2.0)
@@ -140,8 +166,17 @@ def test_every_refusal_is_shown_and_the_flight_fails(tmp_path: Path) -> None:
 @pytest.mark.sitl
 def test_ctrl_c_lands_then_exits_130(sitl_vehicle, sitl_companion) -> None:
     vehicle = sitl_vehicle(scenario="hover", lockstep=True)
-    run = sitl_companion(vehicle, "fly", "--lockstep", "--scenario", "hover", "--duration", "600",
-                         "--set", "initial.offset=[0.0, 0.0, 0.0]")
+    run = sitl_companion(
+        vehicle,
+        "fly",
+        "--lockstep",
+        "--scenario",
+        "hover",
+        "--duration",
+        "600",
+        "--set",
+        "initial.offset=[0.0, 0.0, 0.0]",
+    )
     deadline = time.monotonic() + 60
     while "phase mission" not in run.stderr():
         assert run.alive and time.monotonic() < deadline, run.stderr()[-2000:]

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
-from companion.link import LinkError, MavLink, px4_mode_name  # noqa: E402
-from geopid.so3 import matrix_from_euler_zyx, quat_from_matrix  # noqa: E402
+from companion.link import LinkError, MavLink, px4_mode_name
+from geopid.so3 import matrix_from_euler_zyx, quat_from_matrix
 
 m = mavutil.mavlink
 
@@ -39,7 +39,7 @@ class FakeAutopilot:
         self._stop = threading.Event()
         self._th = threading.Thread(target=self._run, daemon=True)
 
-    def start(self) -> "FakeAutopilot":
+    def start(self) -> FakeAutopilot:
         self._th.start()
         return self
 
@@ -48,8 +48,9 @@ class FakeAutopilot:
         while not self._stop.is_set():
             now = time.monotonic()
             if now - last > 0.2:
-                self.conn.mav.heartbeat_send(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, self.base_mode,
-                                             self.custom_mode, m.MAV_STATE_ACTIVE)
+                self.conn.mav.heartbeat_send(
+                    m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, self.base_mode, self.custom_mode, m.MAV_STATE_ACTIVE
+                )
                 last = now
             msg = self.conn.recv_msg()
             if msg is None:
@@ -57,8 +58,9 @@ class FakeAutopilot:
                 continue
             self.received.append(msg)
             if msg.get_type() == "COMMAND_LONG":
-                self.conn.mav.command_ack_send(msg.command, self.ack_result, 0, 0, msg.get_srcSystem(),
-                                               msg.get_srcComponent())
+                self.conn.mav.command_ack_send(
+                    msg.command, self.ack_result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
 
     def send(self, name: str, *args) -> None:
         getattr(self.conn.mav, name + "_send")(*args)
@@ -124,8 +126,24 @@ def test_odometry_frames(pair) -> None:
     q = quat_from_matrix(R)
     nan21 = [math.nan] * 21
     # body FRD velocity: 1 m/s forward = 1 m/s east in NED
-    fake.send("odometry", 1_230_000, m.MAV_FRAME_LOCAL_NED, m.MAV_FRAME_BODY_FRD, 1.0, 2.0, -3.0, list(q),
-              1.0, 0.0, 0.0, 0.1, 0.2, 0.3, nan21, nan21)
+    fake.send(
+        "odometry",
+        1_230_000,
+        m.MAV_FRAME_LOCAL_NED,
+        m.MAV_FRAME_BODY_FRD,
+        1.0,
+        2.0,
+        -3.0,
+        list(q),
+        1.0,
+        0.0,
+        0.0,
+        0.1,
+        0.2,
+        0.3,
+        nan21,
+        nan21,
+    )
     _pump_until(link, lambda: link.latest_state is not None)
     s = link.latest_state
     assert s.t == pytest.approx(1.23) and s.t_usec == 1_230_000 and s.source == "odometry"
@@ -134,13 +152,45 @@ def test_odometry_frames(pair) -> None:
     np.testing.assert_allclose(s.omega, (0.1, 0.2, 0.3), atol=1e-6)
     np.testing.assert_allclose(s.R, R, atol=1e-6)
     # NED velocity (PX4's own ODOMETRY stream from EKF2) passes through
-    fake.send("odometry", 1_240_000, m.MAV_FRAME_LOCAL_NED, m.MAV_FRAME_LOCAL_NED, 0.0, 0.0, 0.0, list(q),
-              1.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan21, nan21)
+    fake.send(
+        "odometry",
+        1_240_000,
+        m.MAV_FRAME_LOCAL_NED,
+        m.MAV_FRAME_LOCAL_NED,
+        0.0,
+        0.0,
+        0.0,
+        list(q),
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        nan21,
+        nan21,
+    )
     _pump_until(link, lambda: link.latest_state.t_usec == 1_240_000)
     np.testing.assert_allclose(link.latest_state.velocity, (1.0, 0.0, 0.0), atol=1e-6)
     # an unknown pose frame is ignored
-    fake.send("odometry", 1_250_000, m.MAV_FRAME_GLOBAL, m.MAV_FRAME_LOCAL_NED, 0.0, 0.0, 0.0, list(q),
-              1.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan21, nan21)
+    fake.send(
+        "odometry",
+        1_250_000,
+        m.MAV_FRAME_GLOBAL,
+        m.MAV_FRAME_LOCAL_NED,
+        0.0,
+        0.0,
+        0.0,
+        list(q),
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        nan21,
+        nan21,
+    )
     time.sleep(0.1)
     link.pump(timeout=0.05)
     assert link.latest_state.t_usec == 1_240_000
@@ -191,7 +241,7 @@ def test_busy_port_and_no_vehicle() -> None:
         with pytest.raises(LinkError, match="already in use"):
             MavLink(f"udpin://127.0.0.1:{port}").open()
         t0 = time.monotonic()
-        with pytest.raises(LinkError, match="no vehicle heartbeat .* within 0.5 s"):
+        with pytest.raises(LinkError, match=r"no vehicle heartbeat .* within 0\.5 s"):
             first.wait_vehicle(0.5)
         assert time.monotonic() - t0 < 1.5
     finally:

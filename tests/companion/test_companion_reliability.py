@@ -22,7 +22,6 @@ import os
 import select
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -33,22 +32,22 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from companion import console  # noqa: E402
-from companion.daemon import ControlServer, ctl  # noqa: E402
-from companion.flight import TEXT_BURST, Flight  # noqa: E402
-from companion.link import (  # noqa: E402
+from companion import console
+from companion.daemon import ControlServer, ctl
+from companion.flight import TEXT_BURST, Flight
+from companion.link import (
     MAX_HEARTBEAT_PEERS,
     STATUSTEXT_MAX_PENDING,
     LinkEvent,
     MavLink,
-    mavlink as m,
     sanitize_text,
 )
-from companion.outputs import OutputMode  # noqa: E402
-from companion.safety import SafetyConfig, SafetyMonitor, Verdict  # noqa: E402
-from companion.sequencer import SequencerConfig  # noqa: E402
-from companion.session import SessionError, setup_streams  # noqa: E402
-from geopid.lab.link_faults import wait_until  # noqa: E402
+from companion.link import mavlink as m
+from companion.outputs import OutputMode
+from companion.safety import SafetyConfig, SafetyMonitor, Verdict
+from companion.sequencer import SequencerConfig
+from companion.session import SessionError, setup_streams
+from geopid.lab.link_faults import wait_until
 
 NAN21 = [math.nan] * 21
 
@@ -65,7 +64,7 @@ def _parse(data: bytes) -> list[Any]:
     p.robust_parsing = True
     try:
         return [x for x in (p.parse_buffer(data) or []) if x.get_type() != "BAD_DATA"]
-    except Exception:  # noqa: BLE001 - a stranger's bytes
+    except Exception:
         return []
 
 
@@ -101,8 +100,23 @@ class Double:
         self.sock.sendto(bytes(msg.pack(self.mav)), self.dest)
 
     def odometry(self, t_usec: int, compid_mav: Any = None) -> Any:
-        return m.MAVLink_odometry_message(t_usec, m.MAV_FRAME_LOCAL_NED, m.MAV_FRAME_LOCAL_NED, 0.0, 0.0, -2.0,
-                                          [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, NAN21, NAN21)
+        return m.MAVLink_odometry_message(
+            t_usec,
+            m.MAV_FRAME_LOCAL_NED,
+            m.MAV_FRAME_LOCAL_NED,
+            0.0,
+            0.0,
+            -2.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            NAN21,
+            NAN21,
+        )
 
     def _stream(self, name: str) -> Any:
         t = time.monotonic() - self.t0
@@ -117,8 +131,11 @@ class Double:
         while not self._stop.is_set():
             now = time.monotonic()
             if self.heartbeats and now >= next_hb:
-                self.send(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, 6 << 16,
-                                                      m.MAV_STATE_STANDBY, 3))
+                self.send(
+                    m.MAVLink_heartbeat_message(
+                        m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, 6 << 16, m.MAV_STATE_STANDBY, 3
+                    )
+                )
                 next_hb = now + 0.2
             for name, hz in list(self.streams.items()):
                 if now >= self._due.get(name, 0.0):
@@ -134,12 +151,16 @@ class Double:
                     if msg.command == 511 and (self.never_ack or self.ignore_511 > 0):
                         self.ignore_511 -= 1
                         continue
-                    self.send(m.MAVLink_command_ack_message(msg.command, 0, 0, 0, msg.get_srcSystem(),
-                                                            msg.get_srcComponent()))
+                    self.send(
+                        m.MAVLink_command_ack_message(msg.command, 0, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+                    )
 
     def count(self, mtype: str, **fields: float) -> int:
-        return sum(1 for x in list(self.received) if x.get_type() == mtype
-                   and all(getattr(x, k) == v for k, v in fields.items()))
+        return sum(
+            1
+            for x in list(self.received)
+            if x.get_type() == mtype and all(getattr(x, k) == v for k, v in fields.items())
+        )
 
     def close(self) -> None:
         self._stop.set()
@@ -268,10 +289,12 @@ def _texts(link: MavLink, n: int, timeout: float = 3.0) -> list[LinkEvent]:
 
 def test_c14_statustext_chunks_joined_and_sanitised(linked) -> None:
     link, double, _ = linked
-    long = ("Preflight Fail: \x1b[31mAccel 0 uncalibrated\x1b[0m, run the sensor calibration "
-            "in QGroundControl before arming again\r")
+    long = (
+        "Preflight Fail: \x1b[31mAccel 0 uncalibrated\x1b[0m, run the sensor calibration "
+        "in QGroundControl before arming again\r"
+    )
     raw = long.encode()
-    chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+    chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)]
     assert len(chunks) == 3 and len(chunks[-1]) < 50
     for seq in (1, 0, 2):  # out of order on the wire
         _statustext(double, chunks[seq], 7, seq)
@@ -303,8 +326,8 @@ def test_c14_pending_chunks_bounded(linked) -> None:
 
 
 def test_c8_vehicle_texts_printed_at_bounded_rate(captured_console) -> None:
-    from mixer.airframe import default_airframe
     from geopid.scenario import load_scenario
+    from mixer.airframe import default_airframe
 
     sc = load_scenario("hover")
     flight = Flight(sc, default_airframe(), OutputMode.MOTORS, 0.01, SequencerConfig(duration=1.0), SafetyMonitor())
@@ -419,9 +442,13 @@ def test_c10_ctl_quit_gets_its_answer(tmp_path: Path) -> None:
 
     for k in range(3):
         sock = tmp_path / f"d{k}.sock"
-        p = subprocess.Popen(_companion_command() + ["run", "--url", f"udpin://127.0.0.1:{_free_udp_port()}",
-                                                     "--control", str(sock), "--quiet"],
-                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        p = subprocess.Popen(
+            _companion_command()
+            + ["run", "--url", f"udpin://127.0.0.1:{_free_udp_port()}", "--control", str(sock), "--quiet"],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
         try:
             assert _wait(sock.exists, 20.0), p.stderr.read() if p.poll() is not None else "no socket"
             assert ctl(sock, ["quit"], 10.0) == {"ok": True}
@@ -520,8 +547,9 @@ def test_c6_flight_survives_lost_heartbeats(sitl_vehicle, sitl_companion, relay_
         return msg.get_type() == "HEARTBEAT" and bool(window) and window[0] <= now < window[1]
 
     relay = relay_factory(v.instance, drop)
-    run = sitl_companion(relay.url, "fly", "--mode", "attitude", "--scenario", "hover", "--duration", "4",
-                         "--stale-timeout", "1.0")
+    run = sitl_companion(
+        relay.url, "fly", "--mode", "attitude", "--scenario", "hover", "--duration", "4", "--stale-timeout", "1.0"
+    )
     # the outage starts once the flight does (streams set up): take-off, settle and the mission take > 8 s
     assert _wait(lambda: "flying hover" in run.stderr() or not run.alive, 60.0), run.stderr()[-2000:]
     window += [time.monotonic(), time.monotonic() + 5.0]
@@ -544,8 +572,9 @@ def test_c12_vehicle_switched_to_hold_ends_the_flight(sitl_vehicle, sitl_compani
     relay = relay_factory(v.instance)
     hold = (4 << 16) | (3 << 24)  # AUTO.LOITER = Hold
     with MavWatch(v.instance) as watch:
-        run = sitl_companion(relay.url, "fly", "--mode", "attitude", "--scenario", "hover", "--duration", "20",
-                             "--stale-timeout", "1.0")
+        run = sitl_companion(
+            relay.url, "fly", "--mode", "attitude", "--scenario", "hover", "--duration", "20", "--stale-timeout", "1.0"
+        )
         assert _wait(lambda: "phase mission" in run.stderr() or not run.alive, 90.0), run.stderr()[-2000:]
         assert run.alive, run.stderr()[-2000:]
         time.sleep(0.5)
@@ -561,8 +590,7 @@ def test_c12_vehicle_switched_to_hold_ends_the_flight(sitl_vehicle, sitl_compani
         t_hold = next(t for t, mode in relay.down_hb if t >= t_switch and mode == hold)
         after = [t for t, kind in relay.up if kind == "SET_ATTITUDE_TARGET" and t > t_hold]
         assert len(after) <= 125, len(after)  # 0.5 s of the 250 Hz stream at most, on a loaded machine
-        print(f"\nHold: first Hold heartbeat {t_hold - t_switch:.2f} s after the command, then "
-              f"{len(after)} set-points")
+        print(f"\nHold: first Hold heartbeat {t_hold - t_switch:.2f} s after the command, then {len(after)} set-points")
         time.sleep(1.0)
         # and it never took control back: the vehicle stayed out of Offboard
         assert not any(c.mode == "OFFBOARD" for c in watch.changes_since(t_switch + 0.1)), watch.changes
@@ -583,11 +611,21 @@ def test_c4_a_flight_on_the_ground_is_not_ok(sitl_vehicle, sitl_companion, tmp_p
     v = sitl_vehicle(scenario="hover", lockstep=True, extra_args=["--airframe", str(heavy)])
     with MavWatch(v.instance) as watch:
         # no auto-disarm on the ground during the flight (PX4 COM_DISARM_PRFLT)
-        watch.send(m.MAVLink_param_set_message(v.instance + 1, 1, b"COM_DISARM_PRFLT", -1.0,
-                                               m.MAV_PARAM_TYPE_REAL32))
+        watch.send(m.MAVLink_param_set_message(v.instance + 1, 1, b"COM_DISARM_PRFLT", -1.0, m.MAV_PARAM_TYPE_REAL32))
         time.sleep(0.5)
-        run = sitl_companion(v, "fly", "--lockstep", "--mode", "motors", "--scenario", "hover", "--duration", "3",
-                             "--set", f'plant.airframe="{light}"')
+        run = sitl_companion(
+            v,
+            "fly",
+            "--lockstep",
+            "--mode",
+            "motors",
+            "--scenario",
+            "hover",
+            "--duration",
+            "3",
+            "--set",
+            f'plant.airframe="{light}"',
+        )
         code = run.wait(150)
     _no_traceback(run)
     rep = run.report()
@@ -621,8 +659,23 @@ def test_c9_spoofed_odometry_changes_nothing_in_lockstep(sitl_vehicle, sitl_comp
         assert _wait(lambda: "phase takeoff" in run.stderr() or not run.alive, 60.0), run.stderr()[-2000:]
         while run.alive:
             for mav, t_usec in ((spoof, 3_600_000_000), (other, 1_000_000)):
-                odo = m.MAVLink_odometry_message(t_usec, m.MAV_FRAME_LOCAL_NED, m.MAV_FRAME_LOCAL_NED, 5.0, 5.0, -9.0,
-                                                 [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0, 0, 0, NAN21, NAN21)
+                odo = m.MAVLink_odometry_message(
+                    t_usec,
+                    m.MAV_FRAME_LOCAL_NED,
+                    m.MAV_FRAME_LOCAL_NED,
+                    5.0,
+                    5.0,
+                    -9.0,
+                    [1.0, 0.0, 0.0, 0.0],
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                    NAN21,
+                    NAN21,
+                )
                 s.sendto(bytes(odo.pack(mav)), ("127.0.0.1", port))
                 sent += 1
             time.sleep(0.02)
@@ -630,8 +683,17 @@ def test_c9_spoofed_odometry_changes_nothing_in_lockstep(sitl_vehicle, sitl_comp
     _no_traceback(run)
     rep = run.report()
     assert sent >= 20
-    same = ("att_rms_deg", "att_max_deg", "omega_rms", "pos_rms_m", "tau_mean", "tau_max", "mission_samples",
-            "phases", "refusals")
+    same = (
+        "att_rms_deg",
+        "att_max_deg",
+        "omega_rms",
+        "pos_rms_m",
+        "tau_mean",
+        "tau_max",
+        "mission_samples",
+        "phases",
+        "refusals",
+    )
     assert {k: rep[k] for k in same} == {k: ref[k] for k in same}
     rej = rep["rejected"]
     assert rej.get("state stamp jump", 0) > 0 and rej.get("state from another component", 0) > 0, rej
@@ -641,8 +703,9 @@ def test_c9_spoofed_odometry_changes_nothing_in_lockstep(sitl_vehicle, sitl_comp
 
 @pytest.mark.sitl
 @pytest.mark.timeout(300)
-def test_c13_stale_state_is_not_a_lost_vehicle(sitl_vehicle, sitl_companion, relay_factory, tmp_path: Path,
-                                               request: pytest.FixtureRequest) -> None:
+def test_c13_stale_state_is_not_a_lost_vehicle(
+    sitl_vehicle, sitl_companion, relay_factory, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
     """Real time, daemon: the vehicle's ODOMETRY is lost for 1.5 s mid-mission (all else arrives): the flight
     ends on a stale state, reported as such; the daemon keeps its link and flies again on command."""
     v = sitl_vehicle(scenario="hover")
@@ -653,8 +716,9 @@ def test_c13_stale_state_is_not_a_lost_vehicle(sitl_vehicle, sitl_companion, rel
 
     relay = relay_factory(v.instance, drop)
     sock = tmp_path / "c.sock"
-    run = sitl_companion(relay.url, "run", "--control", str(sock), "--mode", "attitude", "--scenario", "hover",
-                         "--stale-timeout", "0.5")
+    run = sitl_companion(
+        relay.url, "run", "--control", str(sock), "--mode", "attitude", "--scenario", "hover", "--stale-timeout", "0.5"
+    )
     from geopid.lab.link_faults import MavWatch
 
     watch = MavWatch(v.instance)

@@ -13,14 +13,20 @@ from companion.loop import LoopTimer
 from companion.metrics import MetricsCollector, steady_state_metrics
 from companion.outputs import AttitudeSetpoint, GeometricRateLaw, MotorSetpoint, OutputMode, ThrustMapping
 from companion.safety import SafetyConfig, SafetyMonitor, Verdict
-from companion.sequencer import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, Phase, Sequencer, SequencerConfig, VehicleView
+from companion.sequencer import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    Phase,
+    Sequencer,
+    SequencerConfig,
+    VehicleView,
+)
 from companion.session import scenario_airframe
 from companion.state_estimate import make_state
 from companion.urls import UrlError, parse_url
-from mixer.airframe import default_airframe
 from geopid.scenario import load_scenario
 from geopid.so3 import exp, matrix_from_euler_zyx, quat_from_matrix
-
+from mixer.airframe import default_airframe
 
 # -- URLs ---------------------------------------------------------------------------------
 
@@ -47,8 +53,19 @@ def test_url_serial_baud() -> None:
     assert parse_url("serial:///dev/ttyUSB0").baud == 57600
 
 
-@pytest.mark.parametrize("url", ["", "udpin://0.0.0.0", "http://x:1", "udpout://:14540", "udpin://0.0.0.0:70000",
-                                 "udpin://0.0.0.0:abc", "14540", "serial://"])
+@pytest.mark.parametrize(
+    "url",
+    [
+        "",
+        "udpin://0.0.0.0",
+        "http://x:1",
+        "udpout://:14540",
+        "udpin://0.0.0.0:70000",
+        "udpin://0.0.0.0:abc",
+        "14540",
+        "serial://",
+    ],
+)
 def test_url_errors_name_the_forms(url: str) -> None:
     with pytest.raises(UrlError, match="udpin://HOST:PORT"):
         parse_url(url)
@@ -108,8 +125,9 @@ def test_control_stack_modes_at_hover() -> None:
     sc = load_scenario("hover")
     af = scenario_airframe(sc)
     ref = Hover((0.0, 0.0, -2.0), 0.3).sample(0.0)
-    st = make_state(0.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), quat_from_matrix(matrix_from_euler_zyx(0, 0, 0.3)),
-                    (0.0, 0.0, 0.0), 0.0)
+    st = make_state(
+        0.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), quat_from_matrix(matrix_from_euler_zyx(0, 0, 0.3)), (0.0, 0.0, 0.0), 0.0
+    )
     motors = ControlStack(sc, af, OutputMode.MOTORS, 0.01).step(st, ref)
     assert isinstance(motors.setpoint, MotorSetpoint)
     assert motors.thrust_n == pytest.approx(af.weight, rel=1e-6)
@@ -175,8 +193,9 @@ def _state(t: float, p=(0.0, 0.0, 0.0), v=(0.0, 0.0, 0.0), yaw: float = 0.0):
 
 def test_sequencer_handshake_order_and_mission_clock() -> None:
     sc = _helix_scenario()
-    seq = Sequencer(make_reference(sc.reference), SequencerConfig(duration=2.0, prestream_s=0.5),
-                    start_offset=sc.initial.offset)
+    seq = Sequencer(
+        make_reference(sc.reference), SequencerConfig(duration=2.0, prestream_s=0.5), start_offset=sc.initial.offset
+    )
     dt = 0.01
     sent: list[tuple[float, int, tuple]] = []
     ground = VehicleView(armed=False, offboard=False, landed=True, ready=True, status="STANDBY")
@@ -204,8 +223,18 @@ def test_sequencer_handshake_order_and_mission_clock() -> None:
     assert sent[0][0] >= 0.5  # pre-stream before the switch
     assert sent[0][2][1] == 6.0  # PX4 main mode OFFBOARD
     phases = [p for _, p in seq.history]
-    assert phases == [Phase.WAIT_STATE, Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARM, Phase.TAKEOFF, Phase.SETTLE,
-                      Phase.MISSION, Phase.LAND, Phase.DISARM, Phase.DONE]
+    assert phases == [
+        Phase.WAIT_STATE,
+        Phase.PRESTREAM,
+        Phase.OFFBOARD,
+        Phase.ARM,
+        Phase.TAKEOFF,
+        Phase.SETTLE,
+        Phase.MISSION,
+        Phase.LAND,
+        Phase.DISARM,
+        Phase.DONE,
+    ]
     assert mission_times[0] == 0.0 and mission_times[-1] == pytest.approx(2.0 - dt)
     np.testing.assert_allclose(np.diff(mission_times), dt, atol=1e-9)
     # the initial condition is b_d(0) + offset, heading psi_d(0)
@@ -216,7 +245,9 @@ def test_sequencer_handshake_order_and_mission_clock() -> None:
 
 def test_sequencer_refusal_retried_then_fails() -> None:
     sc = load_scenario("hover")
-    seq = Sequencer(make_reference(sc.reference), SequencerConfig(prestream_s=0.1, command_retries=2, retry_delay_s=0.1))
+    seq = Sequencer(
+        make_reference(sc.reference), SequencerConfig(prestream_s=0.1, command_retries=2, retry_delay_s=0.1)
+    )
     view = VehicleView(armed=False, offboard=False, landed=True, ready=True)
     t, sent = 0.0, 0
     while not seq.finished and t < 20.0:
@@ -231,7 +262,9 @@ def test_sequencer_refusal_retried_then_fails() -> None:
 
 def test_sequencer_no_answer_times_out() -> None:
     sc = load_scenario("hover")
-    seq = Sequencer(make_reference(sc.reference), SequencerConfig(prestream_s=0.1, command_retries=1, command_timeout_s=0.2))
+    seq = Sequencer(
+        make_reference(sc.reference), SequencerConfig(prestream_s=0.1, command_retries=1, command_timeout_s=0.2)
+    )
     view = VehicleView(armed=False, offboard=False, landed=True, ready=True)
     t = 0.0
     while not seq.finished and t < 5.0:
@@ -272,7 +305,6 @@ def test_sequencer_land_request_in_flight() -> None:
     assert end[2] == pytest.approx(SequencerConfig().land_overshoot_m)
 
 
-
 @pytest.mark.parametrize("altitude", [2.0, 120.0])
 def test_sequencer_land_timeout_counts_from_the_planned_descent(altitude: float) -> None:
     """From 120 m the descent at land_speed 0.5 m/s takes 241 s: a vehicle that follows it lands
@@ -304,6 +336,7 @@ def test_sequencer_land_timeout_counts_from_the_planned_descent(altitude: float)
     assert phase == Phase.FAILED and "not landed 10 s after the planned" in error, results[False]
     assert planned + 10.0 <= at <= planned + 10.0 + 0.2
 
+
 # -- loop timing ---------------------------------------------------------------------------------------
 
 
@@ -329,8 +362,14 @@ def _flight(mode: OutputMode = OutputMode.MOTORS):
     from companion.flight import Flight
 
     sc = load_scenario("hover")
-    return Flight(sc, scenario_airframe(sc), mode, 0.01, SequencerConfig(duration=1.0, prestream_s=0.0),
-                  SafetyMonitor(SafetyConfig()))
+    return Flight(
+        sc,
+        scenario_airframe(sc),
+        mode,
+        0.01,
+        SequencerConfig(duration=1.0, prestream_s=0.0),
+        SafetyMonitor(SafetyConfig()),
+    )
 
 
 def _fly_to_mission(f, t0: float = 0.0):
@@ -339,12 +378,11 @@ def _fly_to_mission(f, t0: float = 0.0):
     r0 = make_reference(sc.reference).sample(0.0)
     p0 = r0.position + np.asarray(sc.initial.offset)
     t = t0
-    out = None
     # The vehicle is seen disarmed first, then its heartbeat answers the ARM.
-    out = f.tick(t, _state(t, p0, yaw=r0.yaw), VehicleView(armed=False, offboard=True, landed=True, ready=True))
+    f.tick(t, _state(t, p0, yaw=r0.yaw), VehicleView(armed=False, offboard=True, landed=True, ready=True))
     t = round(t + 0.01, 6)
     while f.sequencer.phase != Phase.MISSION and t < t0 + 30.0:
-        out = f.tick(t, _state(t, p0, yaw=r0.yaw), view)
+        f.tick(t, _state(t, p0, yaw=r0.yaw), view)
         t = round(t + 0.01, 6)
     assert f.sequencer.phase == Phase.MISSION
     return t, view, p0, r0.yaw
@@ -387,7 +425,7 @@ def test_flight_stale_state_and_lost_heartbeat_stop_the_stream() -> None:
 def test_flight_metrics_only_on_mission_ticks() -> None:
     f = _flight(OutputMode.ATTITUDE)
     t, view, p0, yaw = _fly_to_mission(f)
-    for k in range(50):
+    for _k in range(50):
         f.tick(t, _state(t, p0, yaw=yaw), view)
         t = round(t + 0.01, 6)
     d = f.metrics.data

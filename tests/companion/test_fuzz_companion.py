@@ -32,6 +32,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from companion.daemon import ctl
 from tests.sim_bridge.test_fuzz_vehicle import (  # the shared generator and port watcher
     BATCH,
     FUZZ_SETTINGS,
@@ -49,16 +50,23 @@ from tests.sim_bridge.test_fuzz_vehicle import (  # the shared generator and por
     replace,
 )
 
-from companion.daemon import ctl
-
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
 
 
 COMPANION_TEMPLATES = {
-    "HEARTBEAT": 4, "ODOMETRY": 6, "ATTITUDE_QUATERNION": 3, "LOCAL_POSITION_NED": 3, "COMMAND_ACK": 4,
-    "STATUSTEXT": 3, "EXTENDED_SYS_STATE": 2, "SYS_STATUS": 2, "ACTUATOR_OUTPUT_STATUS": 2, "TIMESYNC": 1,
-    "PARAM_VALUE": 1, "COMMAND_LONG": 1,
-}  # fmt: skip
+    "HEARTBEAT": 4,
+    "ODOMETRY": 6,
+    "ATTITUDE_QUATERNION": 3,
+    "LOCAL_POSITION_NED": 3,
+    "COMMAND_ACK": 4,
+    "STATUSTEXT": 3,
+    "EXTENDED_SYS_STATE": 2,
+    "SYS_STATUS": 2,
+    "ACTUATOR_OUTPUT_STATUS": 2,
+    "TIMESYNC": 1,
+    "PARAM_VALUE": 1,
+    "COMMAND_LONG": 1,
+}
 MALFORMED_ONLY = ("bitflip", "truncate", "bad_crc", "bad_len", "header_only")
 
 
@@ -91,11 +99,19 @@ def test_fuzz_companion_daemon(sitl_vehicle, sitl_companion, tmp_path: Path, rec
             assert time.monotonic() - beats[-1] < 2.5, "companion heartbeats stopped"
 
         @settings(max_examples=max(1, RANDOM_PER_PORT // BATCH), **FUZZ_SETTINGS)
-        @given(seed=st.integers(0, 2**32 - 1), max_len=st.sampled_from([16, 64, 280, 600, 1500]),
-               magic=st.sampled_from([0.0, 0.3, 0.8]), verbatim=st.lists(st.binary(max_size=300), max_size=8))
+        @given(
+            seed=st.integers(0, 2**32 - 1),
+            max_len=st.sampled_from([16, 64, 280, 600, 1500]),
+            magic=st.sampled_from([0.0, 0.3, 0.8]),
+            verbatim=st.lists(st.binary(max_size=300), max_size=8),
+        )
         def random_phase(seed: int, max_len: int, magic: float, verbatim: list[bytes]) -> None:
-            blast([port], lambda k: verbatim + random_datagrams(seed, BATCH - len(verbatim), max_len, magic),
-                  [14540 + v.instance], stats)  # fmt: skip
+            blast(
+                [port],
+                lambda k: verbatim + random_datagrams(seed, BATCH - len(verbatim), max_len, magic),
+                [14540 + v.instance],
+                stats,
+            )
             check()
 
         @settings(max_examples=max(1, MUTATED_PER_PORT // BATCH), **FUZZ_SETTINGS)
@@ -129,8 +145,10 @@ def test_fuzz_companion_daemon(sitl_vehicle, sitl_companion, tmp_path: Path, rec
         port.close()
     record_property("fuzz_random_s", round(t1 - t0, 1))
     record_property("fuzz_mutated_s", round(t2 - t1, 1))
-    print(f"\ncompanion fuzz: {port.sent} datagrams; random {t1 - t0:.1f} s, mutated {t2 - t1:.1f} s; "
-          f"kernel drops {stats.get('drops', 0):.0f}; flight after it: {done['summary'].get('error') or 'ok'}")
+    print(
+        f"\ncompanion fuzz: {port.sent} datagrams; random {t1 - t0:.1f} s, mutated {t2 - t1:.1f} s; "
+        f"kernel drops {stats.get('drops', 0):.0f}; flight after it: {done['summary'].get('error') or 'ok'}"
+    )
 
 
 def _lockstep_flight(sitl_vehicle, sitl_companion, duration: float) -> tuple[object, object]:
@@ -154,17 +172,22 @@ def _fuzz_during(run, port: FuzzPort, v, plans: list[MutationPlan], random_share
         # the vehicle's datagrams (a flood that fills its receive buffer starves it: docs/reliability.md).
         gentle = {"burst": 10, "pause": 0.0025, "min_pause": 0.0025}
         if n % 10 < random_share * 10:
-            blast([port], lambda k: random_datagrams(plan.seed, BATCH, 600, 0.5), [14540 + v.instance], stats,
-                  **gentle)  # fmt: skip
+            blast([port], lambda k: random_datagrams(plan.seed, BATCH, 600, 0.5), [14540 + v.instance], stats, **gentle)
         else:
-            blast([port], lambda k: mutated_frames(replace(plan, seed=plan.seed + n), BATCH), [14540 + v.instance],
-                  stats, **gentle)  # fmt: skip
+            blast(
+                [port],
+                lambda k: mutated_frames(replace(plan, seed=plan.seed + n), BATCH),
+                [14540 + v.instance],
+                stats,
+                **gentle,
+            )
         n += 1
     return n
 
 
-def _plans(sysid: int, sources: tuple[int, ...], mutations: tuple[str, ...] | None, count: int = 10
-           ) -> list[MutationPlan]:
+def _plans(
+    sysid: int, sources: tuple[int, ...], mutations: tuple[str, ...] | None, count: int = 10
+) -> list[MutationPlan]:
     """A few plans drawn by hypothesis (derandomized) for the in-flight fuzz."""
     out: list[MutationPlan] = []
 
@@ -194,8 +217,17 @@ def test_fuzz_companion_lockstep_flight_bad_bytes(sitl_vehicle, sitl_companion) 
         port.close()
     report = run.report()
     assert batches >= 5, "the flight ended before the fuzz got going"
-    same = ("att_rms_deg", "att_max_deg", "omega_rms", "pos_rms_m", "tau_mean", "tau_max", "mission_samples",
-            "phases", "refusals")  # fmt: skip
+    same = (
+        "att_rms_deg",
+        "att_max_deg",
+        "omega_rms",
+        "pos_rms_m",
+        "tau_mean",
+        "tau_max",
+        "mission_samples",
+        "phases",
+        "refusals",
+    )
     assert {k: report[k] for k in same} == {k: reference[k] for k in same}
     print(f"\nin-flight fuzz: {port.sent} datagrams in {batches} batches; summary identical to the clean run")
 
@@ -215,6 +247,7 @@ def test_fuzz_companion_lockstep_flight_spoofed(sitl_vehicle, sitl_companion) ->
         assert "Traceback" not in err and "internal error" not in err, err[-3000:]
         assert not re.search(r"\b\w+(Error|Exception): ", err), err[-3000:]  # a one-line error, not an exception
         assert code in (0, 1, 3), (code, err[-2000:])
+
         # The vehicle is left safe: disarmed or in its own failsafe, never NaN.
         def safe() -> bool:
             hb = vehicle_watch.snapshot().last_heartbeat

@@ -62,8 +62,9 @@ class SmoothReference:
 
 def test_smooth_reference_is_consistent() -> None:
     """The test's reference: dR_d/dt = R_d Omega_d^ and d Omega_d/dt = dOmega_d (finite differences)."""
-    ref = SmoothReference(exp(np.array([0.3, -0.2, 1.0])), np.array([0.4, -0.3, 0.8]),
-                          np.array([0.6, 0.0, 0.8]), 0.7, 2.0)
+    ref = SmoothReference(
+        exp(np.array([0.3, -0.2, 1.0])), np.array([0.4, -0.3, 0.8]), np.array([0.6, 0.0, 0.8]), 0.7, 2.0
+    )
     t, h = 0.37, 1e-5
     r = ref(t)
     dR = (ref(t + h).R_d - ref(t - h).R_d) / (2 * h)
@@ -85,6 +86,7 @@ def test_lemma1_derivative_by_finite_differences() -> None:
     for _ in range(40):
         R0, Rd0 = random_rotation(rng), random_rotation(rng)
         a, b, c, d = (rng.normal(size=3) for _ in range(4))
+
         # R(t) = R0 exp(t a^) exp(t^2 b^): body rate Omega = exp(t^2 b^)^T a + 2 t b
         def R(t: float) -> np.ndarray:
             return R0 @ exp(t * a) @ exp(t * t * b)
@@ -125,9 +127,13 @@ def law_numpy(R, Omega, ref, F, J, K, k_P, k_D, k_I, corrected):  # type: ignore
     omega = Omega - Q.T @ ref.Omega_d  # (4)
     S = sum(K[i] * np.cross(Q.T @ np.eye(3)[i], np.eye(3)[i]) for i in range(3))  # (6)
     dF = np.linalg.solve(J, -k_P * S - k_D * omega)  # (7)
-    tau = (k_I * F - k_P * S - k_D * omega
-           + J @ (Q.T @ ref.dOmega_d - hat(omega) @ Q.T @ ref.Omega_d)
-           - np.cross(J @ Omega, Q.T @ ref.Omega_d))  # (8)
+    tau = (
+        k_I * F
+        - k_P * S
+        - k_D * omega
+        + J @ (Q.T @ ref.dOmega_d - hat(omega) @ Q.T @ ref.Omega_d)
+        - np.cross(J @ Omega, Q.T @ ref.Omega_d)
+    )  # (8)
     if corrected:
         tau = tau - np.cross(J @ Omega, omega)
     return tau, dF
@@ -144,8 +150,9 @@ def test_law_matches_numpy_transcription(variant: str) -> None:
         ref = AttitudeReference(random_rotation(rng), rng.normal(size=3), rng.normal(size=3))
         F = rng.normal(size=3)
         tau, dF = c.evaluate(R, Omega, ref, F)
-        tau_np, dF_np = law_numpy(R, Omega, ref, F, J, GAINS["K"], GAINS["k_P"], GAINS["k_D"],
-                                  GAINS["k_I"], variant == "corrected")
+        tau_np, dF_np = law_numpy(
+            R, Omega, ref, F, J, GAINS["K"], GAINS["k_P"], GAINS["k_D"], GAINS["k_I"], variant == "corrected"
+        )
         assert np.allclose(tau, tau_np, rtol=1e-12, atol=1e-12)
         assert np.allclose(dF, dF_np, rtol=1e-12, atol=1e-12)
 
@@ -162,9 +169,13 @@ def test_corrected_is_paper_minus_gyroscopic_error_term() -> None:
         Q, omega = lyap.error_state(R, Omega, ref.R_d, ref.Omega_d)
         S = lyap.s_k(Q, GAINS["K"])
         assert np.allclose(tc - tp, -np.cross(J_PAPER @ Omega, omega), atol=1e-12)
-        full = (GAINS["k_I"] * F - GAINS["k_P"] * S - GAINS["k_D"] * omega
-                + J_PAPER @ (Q.T @ ref.dOmega_d - np.cross(omega, Q.T @ ref.Omega_d))
-                - np.cross(J_PAPER @ Omega, Omega))
+        full = (
+            GAINS["k_I"] * F
+            - GAINS["k_P"] * S
+            - GAINS["k_D"] * omega
+            + J_PAPER @ (Q.T @ ref.dOmega_d - np.cross(omega, Q.T @ ref.Omega_d))
+            - np.cross(J_PAPER @ Omega, Omega)
+        )
         assert np.allclose(tc, full, atol=1e-12)
 
 
@@ -222,13 +233,17 @@ def dV_residuals(variant: str, disturbance: bool = False) -> list[tuple[float, f
     flow is continued with RK4 steps of delta = 1e-4 forward and backward and
     V is differentiated with the 5-point stencil (truncation O(delta^4)).
     """
-    ref_fn = SmoothReference(exp(np.array([0.2, 0.1, -0.4])), np.array([1.5, -2.5, 4.0]),
-                             np.array([0.0, 0.6, 0.8]), 0.8, 2.5)
+    ref_fn = SmoothReference(
+        exp(np.array([0.2, 0.1, -0.4])), np.array([1.5, -2.5, 4.0]), np.array([0.0, 0.6, 0.8]), 0.8, 2.5
+    )
     dist_fn = None
     if disturbance:
+
         def dist_fn(t: float) -> np.ndarray:
             return np.array([0.10, -0.06, 0.04]) + np.array([0.05, 0.05, 0.02]) * np.sin(
-                math.pi * t + np.array([0.0, math.pi / 2, math.pi / 4]))
+                math.pi * t + np.array([0.0, math.pi / 2, math.pi / 4])
+            )
+
     ctrl = make(variant)
     f = closed_loop_rhs(ctrl, ref_fn, dist_fn)
     R0 = ref_fn(0.0).R_d @ exp(np.array([1.2, -1.0, 0.9]))  # about 100 deg away
@@ -270,7 +285,9 @@ def test_dV_dt_paper_variant_differs_by_exactly_the_dropped_term() -> None:
     assert worst < 1e-6
     paper_claim_error = max(abs(n - p) / s for n, p, d, _, s in res)
     assert paper_claim_error > 1e-2
-    print(f"paper: max |num - (20) - dropped| / scale = {worst:.2e}; max |num - (20)| / scale = {paper_claim_error:.2e}")
+    print(
+        f"paper: max |num - (20) - dropped| / scale = {worst:.2e}; max |num - (20)| / scale = {paper_claim_error:.2e}"
+    )
 
 
 def test_dV_dt_with_disturbance_has_theorem2_term() -> None:
@@ -317,7 +334,8 @@ def test_vdot_true_combines_terms() -> None:
     assert p == pytest.approx(-2.0 * omega @ omega - 0.5 * (F - omega) @ (F - omega))
     assert lyap.vdot_true("corrected", Omega, omega, F, J_PAPER, 2.5, 0.5) == pytest.approx(p)
     assert lyap.vdot_true("paper", Omega, omega, F, J_PAPER, 2.5, 0.5, D=D) == pytest.approx(
-        p - F @ np.cross(J_PAPER @ Omega, omega) + (2 * omega - F) @ D)
+        p - F @ np.cross(J_PAPER @ Omega, omega) + (2 * omega - F) @ D
+    )
     with pytest.raises(ValueError, match="variant"):
         lyap.vdot_true("pd", Omega, omega, F, J_PAPER, 2.5, 0.5)
 

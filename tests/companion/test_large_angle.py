@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from companion.control.attitude import AttitudeReference, GeometricPID
-from mixer.airframe import default_airframe
 from geopid.scenario import load_scenario
-from sim_bridge.plant import Quadrotor
 from geopid.so3 import angle, exp
+from mixer.airframe import default_airframe
+from sim_bridge.plant import Quadrotor
 
 AF = default_airframe()
 G = load_scenario("paper-helix").control.attitude_gains
@@ -60,5 +60,7 @@ def test_large_angle_settles_within_3s(variant: str, deg: float) -> None:
         assert t_s <= BUDGET, f"{variant}, {deg} deg about {axis.round(3)}: settles at {t_s:.2f} s"
         assert err_end < 0.05  # converging, not just dipping below 1 deg
     worst = int(np.argmax(times))
-    print(f"{variant} {deg:.0f} deg: settling max {max(times):.3f} s (axis {AXES[worst].round(3)}), "
-          f"principal axes {[round(x, 3) for x in times[:3]]}, median {np.median(times):.3f} s")
+    print(
+        f"{variant} {deg:.0f} deg: settling max {max(times):.3f} s (axis {AXES[worst].round(3)}), "
+        f"principal axes {[round(x, 3) for x in times[:3]]}, median {np.median(times):.3f} s"
+    )

@@ -25,4 +25,3 @@ def test_fragmented_heap_is_returned_to_the_os():
     assert after < held - 0.5 * (held - base), (base, held, after)
     assert len(keep) == 782  # the survivors are intact
     assert all(len(b) == 4000 for b in keep)
-

@@ -131,7 +131,9 @@ def test_bad_state_refused() -> None:
         pc().update((0, 0), (0, 0, 0), np.eye(3), ref)
 
 
-@pytest.mark.parametrize("bad", [dict(max_tilt_deg=90.0), dict(min_thrust=10.0, max_thrust=5.0), dict(P=-1.0), dict(L_v=[1, 2])])
+@pytest.mark.parametrize(
+    "bad", [dict(max_tilt_deg=90.0), dict(min_thrust=10.0, max_thrust=5.0), dict(P=-1.0), dict(L_v=[1, 2])]
+)
 def test_bad_gains_refused(bad: dict) -> None:
     with pytest.raises(ValueError):
         pc(**bad)
@@ -176,7 +178,9 @@ def test_fd_attitude_reference_index_and_lag() -> None:
 
 
 def test_tumbling_attitude_is_consistent() -> None:
-    tum = TumblingAttitude(spin_axis=(0.2, 0.3, 1.0), spin_rate=2.0, nod_axis=(1, 0.5, 0), nod_amplitude=1.2, nod_rate=1.7)
+    tum = TumblingAttitude(
+        spin_axis=(0.2, 0.3, 1.0), spin_rate=2.0, nod_axis=(1, 0.5, 0), nod_amplitude=1.2, nod_rate=1.7
+    )
     eps = 1e-5
     for t in np.linspace(0.1, 9.0, 17):
         a, b, c = tum.sample(t - eps), tum.sample(t), tum.sample(t + eps)
@@ -213,6 +217,7 @@ def test_fd_matches_analytic_within_order_h(h: float) -> None:
 
 def test_flat_attitude_matches_numerical_derivatives() -> None:
     """flat_attitude's Omega_d, dOmega_d are the derivatives of its own R_d(t) (chain rule check)."""
+
     def A_of(t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         w = 1.3
         A = np.array([3 * math.sin(w * t), -2 * math.cos(2 * w * t), 40 + 5 * math.sin(w * t)])

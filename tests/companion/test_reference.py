@@ -39,7 +39,13 @@ def check_derivatives(ref: Reference, times: np.ndarray, h: float = 1e-4, rtol: 
             num = (getattr(hi, FIELDS[k]) - getattr(lo, FIELDS[k])) / (2 * h)
             ana = getattr(mid, FIELDS[k + 1])
             scale = 1.0 + float(np.max(np.abs(ana)))
-            assert np.allclose(num, ana, atol=rtol * scale * 10, rtol=rtol), (type(ref).__name__, t, FIELDS[k + 1], num, ana)
+            assert np.allclose(num, ana, atol=rtol * scale * 10, rtol=rtol), (
+                type(ref).__name__,
+                t,
+                FIELDS[k + 1],
+                num,
+                ana,
+            )
         dyaw = _unwrap_diff(hi.yaw, lo.yaw) / (2 * h)
         assert dyaw == pytest.approx(mid.yaw_rate, rel=rtol, abs=rtol * 10), (type(ref).__name__, t, "yaw_rate")
         dyr = (hi.yaw_rate - lo.yaw_rate) / (2 * h)

@@ -101,8 +101,9 @@ def blueprint_views(reader: Any) -> dict[str, tuple[str, str]]:
 def rrd_verify(*paths: Path) -> subprocess.CompletedProcess:
     """``rerun rrd verify PATHS`` (text output captured; 120 s at most)."""
     env = dict(os.environ, RERUN_APP_ONLY="true")
-    return subprocess.run([RERUN, "rrd", "verify", *map(str, paths)], capture_output=True, text=True, timeout=120,
-                          env=env)
+    return subprocess.run(
+        [RERUN, "rrd", "verify", *map(str, paths)], capture_output=True, text=True, timeout=120, env=env
+    )
 
 
 def colour_mask(img: np.ndarray, rgb: tuple[int, ...], tol: int = 40) -> np.ndarray:

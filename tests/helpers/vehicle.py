@@ -26,7 +26,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-
 REPO = Path(__file__).resolve().parents[2]
 LOCK_DIR = Path(tempfile.gettempdir())
 
@@ -91,8 +90,9 @@ class SimBridge:
     def __init__(self, *args: str, ready_timeout: float = 20.0) -> None:
         self.args = [*command(), *args]
         self._stderr = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen(self.args, cwd=REPO, env=env(), stdout=subprocess.PIPE,
-                                     stderr=self._stderr, text=True)  # fmt: skip
+        self.proc = subprocess.Popen(
+            self.args, cwd=REPO, env=env(), stdout=subprocess.PIPE, stderr=self._stderr, text=True
+        )
         self._lines: queue.Queue[str] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -152,8 +152,9 @@ def connect(instance: int, port: int | None = None, source_system: int = 255, so
     from pymavlink import mavutil
 
     p = 14540 + instance if port is None else port
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{p}", source_system=source_system,
-                                      source_component=source_component, dialect="common")  # fmt: skip
+    conn = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{p}", source_system=source_system, source_component=source_component, dialect="common"
+    )
     # The onboard link streams ~450 messages/s (PX4's defaults): with the default receive
     # buffer a client that pauses reading loses the next datagrams, COMMAND_ACKs included.
     conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
@@ -168,8 +169,9 @@ def drain(conn: Any) -> int:
     return n
 
 
-def wait_for(conn: Any, mtype: str | list[str], cond: Callable[[Any], bool] = lambda m: True,
-             timeout: float = 5.0) -> Any:  # fmt: skip
+def wait_for(
+    conn: Any, mtype: str | list[str], cond: Callable[[Any], bool] = lambda m: True, timeout: float = 5.0
+) -> Any:
     """The first message of ``mtype`` satisfying ``cond`` within ``timeout`` s, or None."""
     deadline = time.monotonic() + timeout
     while True:

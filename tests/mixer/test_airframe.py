@@ -209,7 +209,9 @@ def test_millimetres_given_as_metres(tmp_path: Path, base: dict[str, Any]) -> No
         (("rotor", 2, "km"), 5.0, r"rotor\[2\]\.km"),
     ],
 )
-def test_wrong_values_and_types(tmp_path: Path, base: dict[str, Any], path: tuple[Any, ...], value: Any, field: str) -> None:
+def test_wrong_values_and_types(
+    tmp_path: Path, base: dict[str, Any], path: tuple[Any, ...], value: Any, field: str
+) -> None:
     target = base
     for key in path[:-1]:
         target = target[key]

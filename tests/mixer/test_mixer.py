@@ -16,10 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mixer import (
-    AllocationResult,
-    Allocator,
     Airframe,
     AirframeError,
+    AllocationResult,
+    Allocator,
     Rotor,
     command_to_thrust,
     default_airframe,
@@ -139,7 +139,9 @@ moderate = st.floats(-30.0, 30.0)
 
 @pytest.mark.parametrize("key", KEYS, ids=["-".join(k) for k in KEYS])
 @given(tx=any_float, ty=any_float, tz=any_float, f=any_float)
-def test_commands_in_unit_interval_for_any_finite_demand(key: tuple[str, str], tx: float, ty: float, tz: float, f: float) -> None:
+def test_commands_in_unit_interval_for_any_finite_demand(
+    key: tuple[str, str], tx: float, ty: float, tz: float, f: float
+) -> None:
     res = ALLOCATORS[key].allocate(np.array([tx, ty, tz]), f)
     for arr in (res.commands, res.normalized_thrust):
         assert np.all(np.isfinite(arr))
@@ -390,7 +392,9 @@ def test_bad_constructor_arguments() -> None:
         Allocator("quad_x")  # type: ignore[arg-type]
     up = (0.0, 0.0, -1.0)
     centred = Airframe(
-        name="all-at-centre", mass=1.0, inertia=np.eye(3),
+        name="all-at-centre",
+        mass=1.0,
+        inertia=np.eye(3),
         rotors=tuple(Rotor((0.0, 0.0, 0.0), up, 10.0, km) for km in (0.05, -0.05, 0.05, -0.05)),
     )
     with pytest.raises(AirframeError, match="rank"):

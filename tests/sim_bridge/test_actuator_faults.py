@@ -28,7 +28,6 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from tests.helpers.vehicle import SimBridge, connect, reserve_instance, wait_for
 
 from companion.safety import AuthorityConfig, AuthorityMonitor
 from mixer.airframe import default_airframe
@@ -36,6 +35,7 @@ from sim_bridge.modes import Mode
 from sim_bridge.params import default_table
 from sim_bridge.setpoints import MotorSetpoint
 from sim_bridge.sim import MotorFault, PlantOptions, Simulation
+from tests.helpers.vehicle import SimBridge, connect, reserve_instance, wait_for
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -47,10 +47,15 @@ WEIGHT = AF.mass * AF.gravity
 # -- the vehicle's fault model ---------------------------------------------------------------------
 
 
-def _sim(actuation: str = "motors", dt_us: int = 10_000, lag: float | None = 0.02,
-         disturbance: object = None) -> Simulation:  # fmt: skip
-    return Simulation(AF, default_table(AF, 1), PlantOptions(physics_dt_us=dt_us, actuation=actuation,
-                                                             motor_time_constant=lag), disturbance)  # fmt: skip
+def _sim(
+    actuation: str = "motors", dt_us: int = 10_000, lag: float | None = 0.02, disturbance: object = None
+) -> Simulation:
+    return Simulation(
+        AF,
+        default_table(AF, 1),
+        PlantOptions(physics_dt_us=dt_us, actuation=actuation, motor_time_constant=lag),
+        disturbance,
+    )
 
 
 def test_fault_replaces_the_rotor_command_from_its_onset() -> None:
@@ -84,7 +89,7 @@ def test_fault_replaces_the_rotor_command_from_its_onset() -> None:
 def test_faults_need_rotors_and_a_real_rotor() -> None:
     with pytest.raises(ValueError, match="actuation 'motors'"):
         _sim("wrench").schedule_motor_fault(MotorFault(0, "off"))
-    with pytest.raises(ValueError, match="motors 1..4"):
+    with pytest.raises(ValueError, match=r"motors 1\.\.4"):
         _sim().schedule_motor_fault(MotorFault(4, "off"))
     with pytest.raises(ValueError, match="off, full, stuck"):
         MotorFault(0, "smoke")
@@ -98,8 +103,9 @@ def test_inject_failure_command_on_a_running_vehicle() -> None:
             mav.target_system, mav.target_component = i + 1, 1
 
             def inject(kind: int, instance: int, p4: float = 0.0) -> int:
-                mav.mav.command_long_send(i + 1, 1, M.MAV_CMD_INJECT_FAILURE, 0, M.FAILURE_UNIT_SYSTEM_MOTOR, kind,
-                                          instance, p4, 0, 0, 0)  # fmt: skip
+                mav.mav.command_long_send(
+                    i + 1, 1, M.MAV_CMD_INJECT_FAILURE, 0, M.FAILURE_UNIT_SYSTEM_MOTOR, kind, instance, p4, 0, 0, 0
+                )
                 ack = wait_for(mav, "COMMAND_ACK", lambda m: m.command == M.MAV_CMD_INJECT_FAILURE, timeout=20)
                 assert ack is not None
                 return ack.result
@@ -113,8 +119,10 @@ def test_inject_failure_command_on_a_running_vehicle() -> None:
             text = wait_for(mav, "STATUSTEXT", lambda m: m.text.startswith("Motor 2 failed: stuck at 0"), timeout=20)
             assert text is not None and text.severity == M.MAV_SEVERITY_CRITICAL
             assert inject(M.FAILURE_TYPE_STUCK, 4, 1.0) == M.MAV_RESULT_ACCEPTED  # ours: p4 = 1 is stuck at full
-            assert wait_for(mav, "STATUSTEXT", lambda m: m.text.startswith("Motor 4 failed: stuck at full"),
-                            timeout=20) is not None  # fmt: skip
+            assert (
+                wait_for(mav, "STATUSTEXT", lambda m: m.text.startswith("Motor 4 failed: stuck at full"), timeout=20)
+                is not None
+            )
             assert inject(M.FAILURE_TYPE_OK, 0) == M.MAV_RESULT_ACCEPTED
             assert wait_for(mav, "STATUSTEXT", lambda m: m.text == "Motor 4 failure cleared", timeout=20) is not None
         finally:
@@ -125,8 +133,17 @@ def test_inject_failure_command_on_a_running_vehicle() -> None:
 # -- the monitor on synthetic steps ------------------------------------------------------------------
 
 
-def _feed(mon: AuthorityMonitor, n: int, *, accel_z: float = 0.0, sat: bool = True, att_deg=lambda k: 1.0,
-          airborne: bool = True, t0: float = 0.0, dt: float = 0.01):  # fmt: skip
+def _feed(
+    mon: AuthorityMonitor,
+    n: int,
+    *,
+    accel_z: float = 0.0,
+    sat: bool = True,
+    att_deg=lambda k: 1.0,
+    airborne: bool = True,
+    t0: float = 0.0,
+    dt: float = 0.01,
+):
     """n steps of a level vehicle whose thrust along -z delivers ``m (g + accel_z up)`` while it commands ``m g``."""
     hits = []
     R = np.eye(3)
@@ -174,9 +191,9 @@ def _closed_loop(scenario: str, fault: MotorFault | None, duration: float) -> tu
     from companion.outputs import OutputMode
     from companion.state_estimate import make_state
     from geopid.scenario import load_scenario
+    from geopid.so3 import quat_from_matrix
     from sim_bridge.plant.disturbance import SinusoidDisturbance
     from sim_bridge.plant.state import VehicleState
-    from geopid.so3 import quat_from_matrix
 
     sc = load_scenario(scenario)
     d = sc.disturbance
@@ -187,7 +204,9 @@ def _closed_loop(scenario: str, fault: MotorFault | None, duration: float) -> tu
     r0 = ref.sample(0.0)
     yaw = r0.yaw
     Rz = np.array(((math.cos(yaw), -math.sin(yaw), 0.0), (math.sin(yaw), math.cos(yaw), 0.0), (0.0, 0.0, 1.0)))
-    sim.state = VehicleState(0.0, np.array(r0.position, float), np.zeros(3), Rz, np.zeros(3), sim.plant.hover_commands())
+    sim.state = VehicleState(
+        0.0, np.array(r0.position, float), np.zeros(3), Rz, np.zeros(3), sim.plant.hover_commands()
+    )
     v = sim.vehicle
     v.offboard_setpoint(0.0, MotorSetpoint(sim.plant.hover_commands()))
     v.request_mode(0.0, sim.state, Mode.OFFBOARD)
@@ -200,8 +219,15 @@ def _closed_loop(scenario: str, fault: MotorFault | None, duration: float) -> tu
         s = sim.state
         est = make_state(sim.t, s.position, s.velocity, quat_from_matrix(s.R), s.omega, sim.t)
         out = stack.step(est, ref.sample(sim.t), dt)
-        hit = mon.update(sim.t, s.velocity, s.R, out.attitude_error, out.thrust_n, out.saturated,
-                         airborne=float(s.position[2]) < -0.3)  # fmt: skip
+        hit = mon.update(
+            sim.t,
+            s.velocity,
+            s.R,
+            out.attitude_error,
+            out.thrust_n,
+            out.saturated,
+            airborne=float(s.position[2]) < -0.3,
+        )
         if hit is not None:
             hits.append(hit)
         v.offboard_setpoint(sim.t, MotorSetpoint(out.setpoint.commands))
@@ -234,16 +260,35 @@ def test_no_alarm_in_the_step_scenario_without_a_fault() -> None:
 
 
 @pytest.mark.sitl
-@pytest.mark.parametrize(("fault", "action", "vehicle_says"), [
-    ("1:off@6", "land", "Landing at current position"),
-    ("3:full@6", "terminate", "Disarmed by flight termination"),
-])  # fmt: skip
-def test_companion_detects_a_motor_fault_and_reacts(sitl_vehicle, sitl_companion, fault: str, action: str,
-                                                    vehicle_says: str) -> None:  # fmt: skip
-    vehicle = sitl_vehicle(scenario="hover", lockstep=True, extra_args=(
-        "--actuation", "motors", "--motor-lag", "0.02", "--motor-fault", fault, "--log-level", "info"))
-    run = sitl_companion(vehicle, "fly", "--lockstep", "--scenario", "hover", "--set",
-                         "initial.offset=[0.0, 0.0, 0.0]", "--mode", "motors", "--duration", "10", "--quiet")
+@pytest.mark.parametrize(
+    ("fault", "action", "vehicle_says"),
+    [
+        ("1:off@6", "land", "Landing at current position"),
+        ("3:full@6", "terminate", "Disarmed by flight termination"),
+    ],
+)
+def test_companion_detects_a_motor_fault_and_reacts(
+    sitl_vehicle, sitl_companion, fault: str, action: str, vehicle_says: str
+) -> None:
+    vehicle = sitl_vehicle(
+        scenario="hover",
+        lockstep=True,
+        extra_args=("--actuation", "motors", "--motor-lag", "0.02", "--motor-fault", fault, "--log-level", "info"),
+    )
+    run = sitl_companion(
+        vehicle,
+        "fly",
+        "--lockstep",
+        "--scenario",
+        "hover",
+        "--set",
+        "initial.offset=[0.0, 0.0, 0.0]",
+        "--mode",
+        "motors",
+        "--duration",
+        "10",
+        "--quiet",
+    )
     code = run.wait(120)
     err = run.stderr()
     assert code == 1 and "Traceback" not in err, err[-3000:]

@@ -47,9 +47,9 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as M  # noqa: E402
+from pymavlink.dialects.v20 import common as M
 
-from geopid.lab.link_faults import receive_messages, wait_until  # noqa: E402  (scripts/, on the path: conftest.py)
+from geopid.lab.link_faults import receive_messages, wait_until
 
 # Sizes (each port gets all of them). Override with FUZZ_SCALE=0.1 for a quick look.
 _SCALE = float(os.environ.get("FUZZ_SCALE", "1.0"))
@@ -61,25 +61,74 @@ BURST = 50
 NAN = float("nan")
 INF = float("inf")
 F32_MAX = 3.4028234663852886e38
-ABSURD_FLOATS = (NAN, INF, -INF, F32_MAX, -F32_MAX, 1e30, -1e30, 1e10, -1e10, 65536.0, -1.0, 0.0, -0.0, 1e-45,
-                 2.0, 1.5, 1.0000001, 21196.0, 148.0, 242.0, 6.0, 1.0)  # fmt: skip
-INT_RANGES = {"B": (0, 255), "b": (-128, 127), "H": (0, 65535), "h": (-32768, 32767), "I": (0, 2**32 - 1),
-              "i": (-(2**31), 2**31 - 1), "Q": (0, 2**64 - 1), "q": (-(2**63), 2**63 - 1)}  # fmt: skip
+ABSURD_FLOATS = (
+    NAN,
+    INF,
+    -INF,
+    F32_MAX,
+    -F32_MAX,
+    1e30,
+    -1e30,
+    1e10,
+    -1e10,
+    65536.0,
+    -1.0,
+    0.0,
+    -0.0,
+    1e-45,
+    2.0,
+    1.5,
+    1.0000001,
+    21196.0,
+    148.0,
+    242.0,
+    6.0,
+    1.0,
+)
+INT_RANGES = {
+    "B": (0, 255),
+    "b": (-128, 127),
+    "H": (0, 65535),
+    "h": (-32768, 32767),
+    "I": (0, 2**32 - 1),
+    "i": (-(2**31), 2**31 - 1),
+    "Q": (0, 2**64 - 1),
+    "q": (-(2**63), 2**63 - 1),
+}
 COMMANDS = (400, 176, 22, 21, 192, 185, 179, 511, 510, 512, 520, 246, 0, 65535, 31000)
 
 
 # -- frames ----------------------------------------------------------------------------------
 
+
 def crc_x25(data: bytes) -> int:
     return M.x25crc(data).crc
 
 
-def frame_v2(msgid: int, payload: bytes, sysid: int, compid: int, seq: int = 0, incompat: int = 0,
-             crc_extra: int | None = None, length: int | None = None) -> bytes:
+def frame_v2(
+    msgid: int,
+    payload: bytes,
+    sysid: int,
+    compid: int,
+    seq: int = 0,
+    incompat: int = 0,
+    crc_extra: int | None = None,
+    length: int | None = None,
+) -> bytes:
     """A MAVLink 2 frame; ``crc_extra`` None: the dialect's (a valid CRC for a known id)."""
     n = len(payload) if length is None else length
-    hdr = struct.pack("<BBBBBBBHB", 0xFD, n & 0xFF, incompat, 0, seq & 0xFF, sysid & 0xFF, compid & 0xFF,
-                      msgid & 0xFFFF, (msgid >> 16) & 0xFF)  # fmt: skip
+    hdr = struct.pack(
+        "<BBBBBBBHB",
+        0xFD,
+        n & 0xFF,
+        incompat,
+        0,
+        seq & 0xFF,
+        sysid & 0xFF,
+        compid & 0xFF,
+        msgid & 0xFFFF,
+        (msgid >> 16) & 0xFF,
+    )
     if crc_extra is None:
         cls = M.mavlink_map.get(msgid)
         crc_extra = cls.crc_extra if cls is not None else 0
@@ -164,14 +213,37 @@ def absurd_payload(rng: random.Random, cls: type, pools: ValuePools, sysid: int)
 
 # Messages the vehicle handles (and a few it ignores), with weights.
 VEHICLE_TEMPLATES = {
-    "COMMAND_LONG": 6, "COMMAND_INT": 3, "SET_MODE": 2, "SET_ATTITUDE_TARGET": 6,
-    "SET_POSITION_TARGET_LOCAL_NED": 4, "SET_ACTUATOR_CONTROL_TARGET": 5, "HIL_ACTUATOR_CONTROLS": 3,
-    "PARAM_REQUEST_READ": 1, "PARAM_SET": 2, "TIMESYNC": 1, "MISSION_REQUEST_LIST": 1, "HEARTBEAT": 2,
+    "COMMAND_LONG": 6,
+    "COMMAND_INT": 3,
+    "SET_MODE": 2,
+    "SET_ATTITUDE_TARGET": 6,
+    "SET_POSITION_TARGET_LOCAL_NED": 4,
+    "SET_ACTUATOR_CONTROL_TARGET": 5,
+    "HIL_ACTUATOR_CONTROLS": 3,
+    "PARAM_REQUEST_READ": 1,
+    "PARAM_SET": 2,
+    "TIMESYNC": 1,
+    "MISSION_REQUEST_LIST": 1,
+    "HEARTBEAT": 2,
     "ODOMETRY": 1,
-}  # fmt: skip
+}
 # PARAM_REQUEST_LIST is answered with the whole table (an amplifier): a few go in every batch, not a share.
-MUTATIONS = ("absurd", "absurd", "absurd", "bitflip", "truncate", "bad_crc", "bad_len", "trailing", "glued",
-             "unknown_id", "signed", "v1", "header_only", "empty_payload")  # fmt: skip
+MUTATIONS = (
+    "absurd",
+    "absurd",
+    "absurd",
+    "bitflip",
+    "truncate",
+    "bad_crc",
+    "bad_len",
+    "trailing",
+    "glued",
+    "unknown_id",
+    "signed",
+    "v1",
+    "header_only",
+    "empty_payload",
+)
 
 
 @dataclass
@@ -231,8 +303,15 @@ def mutated_frames(plan: MutationPlan, n: int) -> list[bytes]:
                     g = g[: rng.randrange(1, len(g))]
                 f += g
         elif kind == "unknown_id":
-            f = bytearray(frame_v2(rng.randrange(1 << 24), rng.randbytes(rng.randrange(0, 256)), src_of(), 191,
-                                   crc_extra=rng.randrange(256)))  # fmt: skip
+            f = bytearray(
+                frame_v2(
+                    rng.randrange(1 << 24),
+                    rng.randbytes(rng.randrange(0, 256)),
+                    src_of(),
+                    191,
+                    crc_extra=rng.randrange(256),
+                )
+            )
         elif kind == "signed":  # incompat flag 1 (signed) without a valid signature
             cls = _cls(rng.choice(plan.templates))
             g = frame_v2(cls.id, absurd_payload(rng, cls, plan.pools, sysid), src_of(), 191, incompat=1)
@@ -265,12 +344,16 @@ def random_datagrams(seed: int, n: int, max_len: int, magic_share: float) -> lis
 
 # -- hypothesis strategies for the plans -----------------------------------------------------------
 
+
 def pools_strategy(sysid: int) -> st.SearchStrategy[ValuePools]:
     floats = st.lists(st.sampled_from(ABSURD_FLOATS) | st.floats(width=32), min_size=4, max_size=24)
-    ints = st.lists(st.sampled_from([0, 1, -1, 255, 65535, 2**31 - 1, -(2**31), 2**32 - 1, 2**63 - 1, 21196])
-                    | st.integers(-(2**63), 2**64 - 1), min_size=4, max_size=16)  # fmt: skip
-    targets = st.lists(st.sampled_from([0, sysid, sysid, sysid + 1, 255]) | st.integers(0, 255), min_size=1,
-                       max_size=6)  # fmt: skip
+    ints = st.lists(
+        st.sampled_from([0, 1, -1, 255, 65535, 2**31 - 1, -(2**31), 2**32 - 1, 2**63 - 1, 21196])
+        | st.integers(-(2**63), 2**64 - 1),
+        min_size=4,
+        max_size=16,
+    )
+    targets = st.lists(st.sampled_from([0, sysid, sysid, sysid + 1, 255]) | st.integers(0, 255), min_size=1, max_size=6)
     return st.builds(ValuePools, floats, ints, targets, st.sampled_from([0.0, 0.3, 0.6, 0.9]))
 
 
@@ -278,17 +361,27 @@ def mutation_plan_strategy(sysid: int, templates: dict[str, float]) -> st.Search
     names = sorted(templates)
     weighted = [n for n in names for _ in range(max(1, int(templates[n])))]
     return st.builds(
-        MutationPlan, st.integers(0, 2**32 - 1), pools_strategy(sysid),
+        MutationPlan,
+        st.integers(0, 2**32 - 1),
+        pools_strategy(sysid),
         st.lists(st.sampled_from(weighted), min_size=1, max_size=12),
-        st.lists(st.sampled_from(MUTATIONS), min_size=1, max_size=6), st.just(sysid), st.just(tuple(names)),
+        st.lists(st.sampled_from(MUTATIONS), min_size=1, max_size=6),
+        st.just(sysid),
+        st.just(tuple(names)),
     )
 
 
-FUZZ_SETTINGS = dict(deadline=None, derandomize=True, database=None, phases=[Phase.explicit, Phase.generate],
-                     suppress_health_check=list(HealthCheck))  # fmt: skip
+FUZZ_SETTINGS = dict(
+    deadline=None,
+    derandomize=True,
+    database=None,
+    phases=[Phase.explicit, Phase.generate],
+    suppress_health_check=list(HealthCheck),
+)
 
 
 # -- sending and watching -----------------------------------------------------------------------
+
 
 def udp_drops(port: int) -> int:
     """Kernel receive-buffer drops of the UDP socket bound to ``port`` (``/proc/net/udp``), 0 if unknown."""
@@ -327,8 +420,13 @@ class FuzzPort:
     ``peer_sysid`` / ``check``: which messages to count as the peer's heartbeats and which to check.
     """
 
-    def __init__(self, target: tuple[str, int], peer_sysid: int, peer_compid: int = 1,
-                 check: Callable[[object, PortWatch], None] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        target: tuple[str, int],
+        peer_sysid: int,
+        peer_compid: int = 1,
+        check: Callable[[object, PortWatch], None] | None = None,
+    ) -> None:
         self.target = target
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
@@ -357,8 +455,11 @@ class FuzzPort:
                 if m.get_type() in ("BAD_DATA", "UNKNOWN"):
                     continue
                 self.watch.messages += 1
-                if (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.peer_sysid
-                        and m.get_srcComponent() == self.peer_compid):  # fmt: skip
+                if (
+                    m.get_type() == "HEARTBEAT"
+                    and m.get_srcSystem() == self.peer_sysid
+                    and m.get_srcComponent() == self.peer_compid
+                ):
                     self.watch.heartbeats.append(now)
                     self.watch.last_heartbeat = (m.base_mode, m.custom_mode)
                 self.check(m, self.watch)
@@ -376,9 +477,18 @@ class FuzzPort:
     def snapshot(self) -> PortWatch:
         with self._lock:
             w = self.watch
-            return PortWatch(list(w.heartbeats), list(w.nonfinite), w.state_msgs, list(w.texts), list(w.acks),
-                             w.autopilot_versions, w.messages, dict(w.text_ids), w.last_heartbeat,
-                             list(w.errors))  # fmt: skip
+            return PortWatch(
+                list(w.heartbeats),
+                list(w.nonfinite),
+                w.state_msgs,
+                list(w.texts),
+                list(w.acks),
+                w.autopilot_versions,
+                w.messages,
+                dict(w.text_ids),
+                w.last_heartbeat,
+                list(w.errors),
+            )
 
     def close(self) -> None:
         self._stop.set()
@@ -420,9 +530,15 @@ def check_vehicle_message(m: object, w: PortWatch) -> None:
         w.autopilot_versions += 1
 
 
-def blast(ports: Sequence[FuzzPort], datagrams_per_port: Callable[[int], list[bytes]],
-          drop_ports: Sequence[int], stats: dict[str, float], burst: int = BURST, pause: float = 0.002,
-          min_pause: float = 0.001) -> None:
+def blast(
+    ports: Sequence[FuzzPort],
+    datagrams_per_port: Callable[[int], list[bytes]],
+    drop_ports: Sequence[int],
+    stats: dict[str, float],
+    burst: int = BURST,
+    pause: float = 0.002,
+    min_pause: float = 0.001,
+) -> None:
     """Send each port its datagrams in bursts; back off while the receiver's kernel buffer drops."""
     batches = [datagrams_per_port(k) for k in range(len(ports))]
     n = max(len(b) for b in batches)
@@ -497,11 +613,19 @@ def test_fuzz_vehicle_ports(hovering_vehicle, record_property) -> None:
             assert w.heartbeats and time.monotonic() - w.heartbeats[-1] < 2.5, "heartbeats stopped"
 
     @settings(max_examples=max(1, RANDOM_PER_PORT // BATCH), **FUZZ_SETTINGS)
-    @given(seed=st.integers(0, 2**32 - 1), max_len=st.sampled_from([16, 64, 280, 600, 1500]),
-           magic=st.sampled_from([0.0, 0.3, 0.8]), verbatim=st.lists(st.binary(max_size=300), max_size=8))
+    @given(
+        seed=st.integers(0, 2**32 - 1),
+        max_len=st.sampled_from([16, 64, 280, 600, 1500]),
+        magic=st.sampled_from([0.0, 0.3, 0.8]),
+        verbatim=st.lists(st.binary(max_size=300), max_size=8),
+    )
     def random_phase(seed: int, max_len: int, magic: float, verbatim: list[bytes]) -> None:
-        blast(ports, lambda k: verbatim + random_datagrams(seed + k, BATCH - len(verbatim), max_len, magic),
-              drop_ports, stats)  # fmt: skip
+        blast(
+            ports,
+            lambda k: verbatim + random_datagrams(seed + k, BATCH - len(verbatim), max_len, magic),
+            drop_ports,
+            stats,
+        )
         check_alive()
 
     random_phase()
@@ -564,22 +688,27 @@ def test_fuzz_vehicle_ports(hovering_vehicle, record_property) -> None:
     kinds = collections.Counter(" ".join(s.split()[:3]) for p in ports for _, s in p.snapshot().texts)
     record_property("statustexts", sum(kinds.values()))
     print(f"\nSTATUSTEXT kinds: {kinds.most_common(8)}")
-    print(f"\nfuzz: {off.sent} + {gcs.sent} datagrams; random phase {t1 - t0:.1f} s, mutated phase {t2 - t1:.1f} s; "
-          f"kernel drops {stats.get('drops', 0):.0f}; vehicle's rejected-setpoint counter {counts[-1]}; "
-          f"{len(rejected)} 'Rejected' STATUSTEXTs; texts seen {len(off.snapshot().texts)}; "
-          f"SYS_STATUS errors (comm, 1..4) {errs[-1]}")  # fmt: skip
+    print(
+        f"\nfuzz: {off.sent} + {gcs.sent} datagrams; random phase {t1 - t0:.1f} s, mutated phase {t2 - t1:.1f} s; "
+        f"kernel drops {stats.get('drops', 0):.0f}; vehicle's rejected-setpoint counter {counts[-1]}; "
+        f"{len(rejected)} 'Rejected' STATUSTEXTs; texts seen {len(off.snapshot().texts)}; "
+        f"SYS_STATUS errors (comm, 1..4) {errs[-1]}"
+    )
 
 
 # -- bad set-points: rejected (never clamped) as sim_bridge/setpoints.py documents -----------------
 
+
 def _att(q, thrust=0.5, mask=0, rates=(0.0, 0.0, 0.0), target=None):
-    return lambda sysid: M.MAVLink_set_attitude_target_message(0, sysid if target is None else target, 1, mask,
-                                                               list(q), *rates, thrust)  # fmt: skip
+    return lambda sysid: M.MAVLink_set_attitude_target_message(
+        0, sysid if target is None else target, 1, mask, list(q), *rates, thrust
+    )
 
 
 def _motors(u, target=None):
-    return lambda sysid: M.MAVLink_set_actuator_control_target_message(0, 0, sysid if target is None else target, 1,
-                                                                       list(u) + [0.0] * (8 - len(u)))  # fmt: skip
+    return lambda sysid: M.MAVLink_set_actuator_control_target_message(
+        0, 0, sysid if target is None else target, 1, list(u) + [0.0] * (8 - len(u))
+    )
 
 
 def _hil(u):
@@ -588,7 +717,8 @@ def _hil(u):
 
 def _pos(x, y, z, mask=0b110111111000, target=None):  # position only
     return lambda sysid: M.MAVLink_set_position_target_local_ned_message(
-        0, sysid if target is None else target, 1, M.MAV_FRAME_LOCAL_NED, mask, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0)
+        0, sysid if target is None else target, 1, M.MAV_FRAME_LOCAL_NED, mask, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0
+    )
 
 
 RATES_ONLY = 128 | 64 * 0  # ignore attitude: body rates + thrust
@@ -611,7 +741,7 @@ BAD_SETPOINTS = {
     "position NaN": (_pos(NAN, NAN, NAN), "an axis has no position, velocity or acceleration"),
     "position inf": (_pos(INF, 0.0, -2.0), "position not finite"),
     "position 1e6 m": (_pos(1e6, 0.0, -2.0), "position out of range"),
-}  # fmt: skip
+}
 OTHER_SYSTEM = {
     "attitude for another system": _att((1, 0, 0, 0), 0.5, target=250),
     "motors for another system": _motors((0.5, 0.5, 0.5, 0.5), target=250),
@@ -721,10 +851,19 @@ def test_set_home_with_absurd_coordinates_does_not_break_telemetry(offboard_serv
 
     server, sysid = offboard_server
     ep, link = server.endpoint, server.links[0]
-    for lat, lon, alt in ((47.4, 8.5, 1e10), (1e30, 8.5, 400.0), (47.4, -1e30, 400.0), (91.0, 181.0, 400.0),
-                          (47.4, 8.5, -3e38)):  # fmt: skip
+    for lat, lon, alt in (
+        (47.4, 8.5, 1e10),
+        (1e30, 8.5, 400.0),
+        (47.4, -1e30, 400.0),
+        (91.0, 181.0, 400.0),
+        (47.4, 8.5, -3e38),
+    ):
         ep.handle(M.MAVLink_command_long_message(sysid, 1, 179, 0, 0, 0, 0, 0, lat, lon, alt), link)
-        ep.handle(M.MAVLink_command_int_message(sysid, 1, 0, 179, 0, 0, 0, 0, 0, 0, int(min(2**31 - 1, lat * 1e7)),
-                                                int(max(-(2**31), lon * 1e7)), alt), link)  # fmt: skip
+        ep.handle(
+            M.MAVLink_command_int_message(
+                sysid, 1, 0, 179, 0, 0, 0, 0, 0, 0, int(min(2**31 - 1, lat * 1e7)), int(max(-(2**31), lon * 1e7)), alt
+            ),
+            link,
+        )
         for msg_id in sorted(STREAMABLE) + [M.MAVLINK_MSG_ID_HOME_POSITION]:
             server.links[0].pack(server.telemetry.build(msg_id))  # raises if a field does not fit

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from geopid.so3 import exp, hat, vee
 from mixer.airframe import default_airframe
 from mixer.thrust_curve import command_to_thrust
 from sim_bridge.plant import (
@@ -22,7 +23,6 @@ from sim_bridge.plant import (
     disturbance_from_table,
     make_rotation_integrator,
 )
-from geopid.so3 import exp, hat, vee
 
 AF = default_airframe()
 J = np.diag([0.0820, 0.0845, 0.1377])  # paper section 5.2
@@ -324,8 +324,9 @@ def test_lift_off_once_thrust_exceeds_weight() -> None:
 
 def test_drop_from_1_m_ends_at_z0_not_below() -> None:
     quad = Quadrotor(AF, integrator="lgvi")
-    s = quad.initial_state((0.0, 0.0, -1.0), R=exp(np.array([0.2, 0.1, 0.5])), omega=(0.5, 0.0, 0.0),
-                           motors=np.zeros(4))  # fmt: skip
+    s = quad.initial_state(
+        (0.0, 0.0, -1.0), R=exp(np.array([0.2, 0.1, 0.5])), omega=(0.5, 0.0, 0.0), motors=np.zeros(4)
+    )
     zero = np.zeros(4)
     for _ in range(200):
         s = quad.step(s, zero, H)
@@ -393,8 +394,9 @@ def test_non_finite_state_raises_value_error() -> None:
     with pytest.raises(ValueError, match="t"):
         dataclasses.replace(good, t=math.nan)
     # A state whose arrays were forced non-finite behind the constructor's back: the step still refuses it.
-    hacked = VehicleState._from_floats(0.0, [0.0, 0.0, -1.0, math.inf, 0.0, 0.0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0],
-                                       [0.4] * 4)  # fmt: skip
+    hacked = VehicleState._from_floats(
+        0.0, [0.0, 0.0, -1.0, math.inf, 0.0, 0.0, 1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0], [0.4] * 4
+    )
     with pytest.raises(ValueError, match="velocity"):
         quad.step(hacked, quad.hover_commands(), H)
     with pytest.raises(ValueError, match="velocity"):

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from geopid.so3 import exp
 from mixer.airframe import default_airframe
 from sim_bridge.plant import Quadrotor, SinusoidDisturbance, VehicleState
 from sim_bridge.plant.batch import BatchQuadrotor, BatchState
-from geopid.so3 import exp
 
 AF = default_airframe()
 H = 0.01
@@ -28,8 +28,11 @@ def _random_states(quad: Quadrotor, rng: np.random.Generator, n: int) -> list[Ve
             pos[2], vel, R = 0.0, np.zeros(3), exp(np.array([0.0, 0.0, 0.8]))
         if i == 1:
             pos[2], vel[2] = -0.02, 2.0
-        states.append(quad.initial_state(pos, velocity=vel, omega=rng.normal(size=3) * 2.0, R=R,
-                                         motors=rng.uniform(0.2, 0.6, size=4)))  # fmt: skip
+        states.append(
+            quad.initial_state(
+                pos, velocity=vel, omega=rng.normal(size=3) * 2.0, R=R, motors=rng.uniform(0.2, 0.6, size=4)
+            )
+        )
     return states
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
+
 from tests.helpers.vehicle import REPO, SimBridge, command, connect, drain, env, reserve_instance, wait_for
 
 pytestmark = pytest.mark.timeout(120)
@@ -21,8 +22,9 @@ def run_cli(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[st
 
 
 def test_python_dash_m_runs_the_same_command() -> None:
-    r = subprocess.run([sys.executable, "-m", "sim_bridge", "--help"], cwd=REPO, env=env(), capture_output=True,
-                       text=True, timeout=30)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "sim_bridge", "--help"], cwd=REPO, env=env(), capture_output=True, text=True, timeout=30
+    )
     assert r.returncode == 0 and "--lockstep" in r.stdout and "14580+N" in r.stdout
 
 
@@ -33,9 +35,9 @@ def test_python_dash_m_runs_the_same_command() -> None:
         (["--speed", "nan"], "--speed"),
         (["--instance", "400"], "--instance"),
         (["--no-such-option"], "unrecognized arguments"),
-        (["--set", "plant.integrator=\"lgvi\""], "--set needs --scenario"),
+        (["--set", 'plant.integrator="lgvi"'], "--set needs --scenario"),
         (["--scenario", "no-such-scenario"], "--scenario"),
-        (["--scenario", "paper-helix", "--set", "plant.integrater=\"lgvi\""], "integrater"),
+        (["--scenario", "paper-helix", "--set", 'plant.integrater="lgvi"'], "integrater"),
         (["--airframe", "/nonexistent/frame.toml"], "--airframe"),
         (["--lockstep", "--realtime"], "not allowed with"),
         (["--home", "47.3,8.5"], "--home"),
@@ -72,8 +74,20 @@ def test_signals_stop_cleanly(sig: int, tmp_path: Path) -> None:
 def test_scenario_sets_the_plant_and_duration_ends_the_run(tmp_path: Path) -> None:
     log = tmp_path / "helix.csv"
     with reserve_instance() as i:
-        r = run_cli("--instance", str(i), "--scenario", "paper-helix", "--set", 'plant.integrator="lgvi"',
-                    "--speed", "10", "--duration", "1.0", "--log", str(log))  # fmt: skip
+        r = run_cli(
+            "--instance",
+            str(i),
+            "--scenario",
+            "paper-helix",
+            "--set",
+            'plant.integrator="lgvi"',
+            "--speed",
+            "10",
+            "--duration",
+            "1.0",
+            "--log",
+            str(log),
+        )
     assert r.returncode == 0, r.stderr
     assert "physics 100 Hz" in r.stdout  # paper-helix: h = 0.01 s
     rows = log.read_text().splitlines()
@@ -138,8 +152,18 @@ def test_bind_address_is_used_only_when_asked() -> None:
 def test_rerun_recording_of_the_ground_truth(tmp_path: Path) -> None:
     rrd = tmp_path / "vehicle.rrd"
     with reserve_instance() as i:
-        r = run_cli("--instance", str(i), "--duration", "1.0", "--speed", "5", "--rerun", f"save:{rrd}",
-                    "--recording-id", "sim-bridge-test")  # fmt: skip
+        r = run_cli(
+            "--instance",
+            str(i),
+            "--duration",
+            "1.0",
+            "--speed",
+            "5",
+            "--rerun",
+            f"save:{rrd}",
+            "--recording-id",
+            "sim-bridge-test",
+        )
     assert r.returncode == 0, r.stderr
     from rerun.chunk import RrdReader
 

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
+
 from tests.helpers.vehicle import SimBridge, connect, reserve_instance, wait_for
 
 pytestmark = pytest.mark.timeout(120)
@@ -57,12 +58,10 @@ class LockstepClient:
     def fly(self, until_us: int, timeout: float = 60.0) -> Any:
         """Answer ticks until simulated ``until_us``; returns the last ODOMETRY."""
         deadline = time.monotonic() + timeout
-        last = None
         while time.monotonic() < deadline:
             msg = self.m.recv_match(type="ODOMETRY", blocking=True, timeout=2.0)
             if msg is None:
                 raise AssertionError(f"no ODOMETRY after tick {self.answered}")
-            last = msg
             if msg.time_usec <= self.answered:
                 continue  # a re-sent tick we already answered
             if msg.time_usec >= until_us:
@@ -127,8 +126,14 @@ def test_lockstep_waits_then_runs_free_when_the_client_stops(tmp_path: Path) -> 
                 rate = (odo.time_usec - last.time_usec) * 1e-6 / (time.monotonic() - t_stop)
                 assert 0.4 < rate < 1.3, rate  # about real time
                 # ... and the offboard failsafe trips on simulated time (COM_OF_LOSS_T).
-                hb = wait_for(conn, "HEARTBEAT", lambda h: h.get_srcComponent() == 1
-                              and mavutil.interpret_px4_mode(h.base_mode, h.custom_mode) == "LOITER", 3.0)  # fmt: skip
+                hb = wait_for(
+                    conn,
+                    "HEARTBEAT",
+                    lambda h: (
+                        h.get_srcComponent() == 1 and mavutil.interpret_px4_mode(h.base_mode, h.custom_mode) == "LOITER"
+                    ),
+                    3.0,
+                )
                 assert hb is not None
                 # A set-point stamped with the latest tick puts it back in lockstep.
                 # (Free run publishes a tick every 4 ms: answer the newest one we have; if a newer
@@ -141,8 +146,10 @@ def test_lockstep_waits_then_runs_free_when_the_client_stops(tmp_path: Path) -> 
                     nxt = wait_for(conn, "ODOMETRY", lambda o: o.time_usec > latest.time_usec, 0.2)
                     if nxt is not None and nxt.time_usec == latest.time_usec + TICK_US:
                         time.sleep(0.05)
-                        if all(o.time_usec <= nxt.time_usec for o in
-                               iter(lambda: conn.recv_match(type="ODOMETRY", blocking=False), None)):  # fmt: skip
+                        if all(
+                            o.time_usec <= nxt.time_usec
+                            for o in iter(lambda: conn.recv_match(type="ODOMETRY", blocking=False), None)
+                        ):
                             break
                 held = []
                 t_end = time.monotonic() + 0.7  # less than the lockstep timeout

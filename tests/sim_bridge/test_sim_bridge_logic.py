@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from geopid.so3 import euler_zyx_from_matrix, matrix_from_euler_zyx, quat_from_matrix
 from mixer.airframe import default_airframe
 from sim_bridge.geo import GeoReference
 from sim_bridge.lockstep import LockstepCoordinator, LockstepState, round_tick
@@ -17,7 +18,6 @@ from sim_bridge.params import ParamError, decode_bytewise, default_table, encode
 from sim_bridge.setpoints import AttitudeSetpoint, MotorSetpoint, PositionSetpoint, RateSetpoint, validate
 from sim_bridge.sim import PlantOptions, Simulation
 from sim_bridge.telemetry import StreamScheduler, TelemetryEncoder, statustext_messages
-from geopid.so3 import euler_zyx_from_matrix, matrix_from_euler_zyx, quat_from_matrix
 
 AIRFRAME = default_airframe()
 
@@ -50,8 +50,15 @@ def test_custom_mode_encoding_matches_px4_and_pymavlink() -> None:
     assert Mode.OFFBOARD.custom_mode == 6 << 16
     assert Mode.TAKEOFF.custom_mode == (4 << 16) | (2 << 24)
     assert Mode.LAND.custom_mode == (4 << 16) | (6 << 24)
-    names = {Mode.HOLD: "LOITER", Mode.TAKEOFF: "TAKEOFF", Mode.LAND: "LAND", Mode.OFFBOARD: "OFFBOARD",
-             Mode.POSCTL: "POSCTL", Mode.ALTCTL: "ALTCTL", Mode.MANUAL: "MANUAL"}  # fmt: skip
+    names = {
+        Mode.HOLD: "LOITER",
+        Mode.TAKEOFF: "TAKEOFF",
+        Mode.LAND: "LAND",
+        Mode.OFFBOARD: "OFFBOARD",
+        Mode.POSCTL: "POSCTL",
+        Mode.ALTCTL: "ALTCTL",
+        Mode.MANUAL: "MANUAL",
+    }
     for mode, name in names.items():
         assert mavutil.interpret_px4_mode(0, mode.custom_mode) == name
         assert Mode.from_custom_mode(mode.custom_mode) is mode
@@ -73,8 +80,13 @@ def test_param_table_types_ranges_and_bytewise_encoding() -> None:
     seen = []
     p.add_listener(lambda n, v: seen.append((n, v)))
     assert p.set("COM_OBL_RC_ACT", 4) == 4 and seen == [("COM_OBL_RC_ACT", 4)]
-    for name, bad in (("COM_OBL_RC_ACT", 9), ("COM_OBL_RC_ACT", 1.5), ("MIS_TAKEOFF_ALT", math.nan),
-                      ("SIM_VEH_MASS", 5.0), ("MAV_SYS_ID", 7)):  # fmt: skip
+    for name, bad in (
+        ("COM_OBL_RC_ACT", 9),
+        ("COM_OBL_RC_ACT", 1.5),
+        ("MIS_TAKEOFF_ALT", math.nan),
+        ("SIM_VEH_MASS", 5.0),
+        ("MAV_SYS_ID", 7),
+    ):
         with pytest.raises(ParamError):
             p.set(name, bad)
     assert p["COM_OBL_RC_ACT"] == 4
@@ -384,7 +396,7 @@ def test_thrust_body_extension_is_read_from_the_raw_payload() -> None:
 
     base = mavlink2.MAVLink_set_attitude_target_message(1000, 1, 1, 32 | 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.0)
     packed = bytearray(base.pack(mavlink2.MAVLink(None, 255, 190)))
-    payload = bytes(packed[10:10 + packed[1]]).ljust(39, b"\x00") + struct.pack("<fff", 0.0, 0.0, -0.62)
+    payload = bytes(packed[10 : 10 + packed[1]]).ljust(39, b"\x00") + struct.pack("<fff", 0.0, 0.0, -0.62)
     header = bytes((0xFD, len(payload), 0, 0, 0, 255, 190)) + struct.pack("<I", 82)[:3]
     crc = x25crc(header[1:] + payload)
     crc.accumulate(bytes((mavlink2.MAVLink_set_attitude_target_message.crc_extra,)))
@@ -436,9 +448,15 @@ def test_endpoint_acknowledges_every_command_and_survives_absurd_values() -> Non
     from sim_bridge.telemetry import STREAMABLE
 
     ep, sim, link = make_endpoint()
-    for m in (cmd(179, 0, 0, 0, 0, 47.4, 8.5, 1e10), cmd(179, 0, 0, 0, 0, 1e30, 8.5, 400.0),
-              cmd(192, -1, 1, 0, math.nan, 1e30, 8.5, 400.0), cmd(22, 0, 0, 0, 0, 0, 0, -3e38),
-              cmd(31999), cmd(176, 1, 42, 0), cmd(400, 7)):  # fmt: skip
+    for m in (
+        cmd(179, 0, 0, 0, 0, 47.4, 8.5, 1e10),
+        cmd(179, 0, 0, 0, 0, 1e30, 8.5, 400.0),
+        cmd(192, -1, 1, 0, math.nan, 1e30, 8.5, 400.0),
+        cmd(22, 0, 0, 0, 0, 0, 0, -3e38),
+        cmd(31999),
+        cmd(176, 1, 42, 0),
+        cmd(400, 7),
+    ):
         link.sent.clear()
         ep.handle(m, link)  # type: ignore[attr-defined]
         assert m.command in link.acks(), m
@@ -460,7 +478,9 @@ def test_endpoint_setpoint_masks_and_targets() -> None:
     assert v.counters.setpoints_rejected == 1  # attitude and roll/pitch rates all ignored: nothing to fly
     hs(mavlink2.MAVLink_set_attitude_target_message(0, 1, 1, 128, [0, 0, 0, 0], 0.1, 0.2, 0.3, 0.4), link)
     sp = v._offboard_sp  # type: ignore[attr-defined]
-    assert isinstance(sp, RateSetpoint) and sp.rates == pytest.approx((0.1, 0.2, 0.3)) and sp.thrust == pytest.approx(0.4)
+    assert (
+        isinstance(sp, RateSetpoint) and sp.rates == pytest.approx((0.1, 0.2, 0.3)) and sp.thrust == pytest.approx(0.4)
+    )
     hs(mavlink2.MAVLink_set_attitude_target_message(0, 1, 1, 64 | 7, [1, 0, 0, 0], 0, 0, 0, 0.9), link)
     sp = v._offboard_sp  # type: ignore[attr-defined]
     assert isinstance(sp, AttitudeSetpoint) and sp.thrust == pytest.approx(0.4)  # thrust ignored: the last one
@@ -468,7 +488,8 @@ def test_endpoint_setpoint_masks_and_targets() -> None:
     assert ep.counters.setpoints_other_target == 1  # type: ignore[attr-defined]
     sim.state = sim.plant.initial_state((0.0, 0.0, 0.0), yaw=math.pi / 2)  # facing east
     body = mavlink2.MAVLink_set_position_target_local_ned_message(
-        0, 1, 1, mavlink2.MAV_FRAME_BODY_NED, 0b110111000111, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0)
+        0, 1, 1, mavlink2.MAV_FRAME_BODY_NED, 0b110111000111, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0
+    )
     hs(body, link)
     sp = v._offboard_sp  # type: ignore[attr-defined]
     assert isinstance(sp, PositionSetpoint) and sp.velocity == pytest.approx((0.0, 1.0, 0.0), abs=1e-12)

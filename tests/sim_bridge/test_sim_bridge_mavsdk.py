@@ -20,6 +20,7 @@ from mavsdk.plugins.offboard import ActuatorControl, ActuatorControlGroup, Attit
 from mavsdk.plugins.param import Param
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry
 from pymavlink.dialects.v20 import common as mavlink2
+
 from geopid.lab.link_faults import wait_until
 from tests.helpers.vehicle import SimBridge, reserve_instance
 

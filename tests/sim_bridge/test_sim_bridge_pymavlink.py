@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
+
 from tests.helpers.vehicle import SimBridge, connect, drain, reserve_instance, wait_for
 
 pytestmark = pytest.mark.timeout(120)
@@ -79,8 +80,9 @@ class AttitudeStream:
         t0 = time.monotonic()
         while not self._stop.is_set():
             ms = int((time.monotonic() - t0) * 1000)
-            self.m.mav.set_attitude_target_send(ms, self.m.target_system, 1, 0b111, [1.0, 0.0, 0.0, 0.0],
-                                                0.0, 0.0, 0.0, self.thrust)  # fmt: skip
+            self.m.mav.set_attitude_target_send(
+                ms, self.m.target_system, 1, 0b111, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.thrust
+            )
             time.sleep(0.05)
 
     def __enter__(self) -> AttitudeStream:
@@ -109,19 +111,42 @@ def test_heartbeat_identifies_a_px4_quadrotor(vehicle: tuple[int, SimBridge], ma
 
 
 def test_autopilot_version_home_and_timesync_on_request(mav: Any) -> None:
-    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0,
-                              mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    mav.mav.command_long_send(
+        mav.target_system,
+        1,
+        mavlink2.MAV_CMD_REQUEST_MESSAGE,
+        0,
+        mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
     av = wait_for(mav, "AUTOPILOT_VERSION")
     assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
     assert ack(mav, mavlink2.MAV_CMD_REQUEST_MESSAGE).result == mavlink2.MAV_RESULT_ACCEPTED
-    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0,
-                              1, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    mav.mav.command_long_send(
+        mav.target_system, 1, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 1, 0, 0, 0, 0, 0, 0
+    )
     assert wait_for(mav, "AUTOPILOT_VERSION") is not None
     assert ack(mav, mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES).result == mavlink2.MAV_RESULT_ACCEPTED
-    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0,
-                              mavlink2.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    mav.mav.command_long_send(
+        mav.target_system,
+        1,
+        mavlink2.MAV_CMD_REQUEST_MESSAGE,
+        0,
+        mavlink2.MAVLINK_MSG_ID_HOME_POSITION,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
     home = wait_for(mav, "HOME_POSITION")
     assert (home.latitude, home.longitude, home.altitude) == (473977420, 85455940, 488000)
     mav.mav.timesync_send(0, 123456789)
@@ -131,8 +156,9 @@ def test_autopilot_version_home_and_timesync_on_request(mav: Any) -> None:
 
 def test_set_message_interval_changes_a_stream_rate(mav: Any) -> None:
     msg_id = mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS  # 0.5 Hz by default
-    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                              msg_id, 50000, 0, 0, 0, 0, 0)  # fmt: skip
+    mav.mav.command_long_send(
+        mav.target_system, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 50000, 0, 0, 0, 0, 0
+    )
     assert ack(mav, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL).result == mavlink2.MAV_RESULT_ACCEPTED
     wait_for(mav, "BATTERY_STATUS")
     t0, n = time.monotonic(), 0
@@ -140,11 +166,11 @@ def test_set_message_interval_changes_a_stream_rate(mav: Any) -> None:
         if mav.recv_match(type="BATTERY_STATUS", blocking=True, timeout=0.2):
             n += 1
     assert 15 <= n <= 25  # 20 Hz
-    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                              12345, 50000, 0, 0, 0, 0, 0)  # fmt: skip
+    mav.mav.command_long_send(
+        mav.target_system, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 12345, 50000, 0, 0, 0, 0, 0
+    )
     assert ack(mav, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL).result == mavlink2.MAV_RESULT_UNSUPPORTED
-    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                              msg_id, 0, 0, 0, 0, 0, 0)  # fmt: skip
+    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 0, 0, 0, 0, 0, 0)
     assert ack(mav, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL).result == mavlink2.MAV_RESULT_ACCEPTED
 
 
@@ -197,8 +223,9 @@ def test_offboard_needs_a_stream_then_set_mode_and_arm(mav: Any) -> None:
         assert ack(mav, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink2.MAV_RESULT_ACCEPTED
         hb = wait_for(mav, "HEARTBEAT", lambda h: h.get_srcComponent() == 1 and h.base_mode & 128)
         assert hb is not None and hb.system_status == mavlink2.MAV_STATE_ACTIVE
-        mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                  0, 21196, 0, 0, 0, 0, 0)  # fmt: skip
+        mav.mav.command_long_send(
+            mav.target_system, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0
+        )
         assert ack(mav, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink2.MAV_RESULT_ACCEPTED
     mav.set_mode("LOITER")
     assert ack(mav, mavlink2.MAV_CMD_DO_SET_MODE).result == mavlink2.MAV_RESULT_ACCEPTED
@@ -216,8 +243,9 @@ def test_offboard_needs_a_stream_then_set_mode_and_arm(mav: Any) -> None:
 def test_takeoff_and_land_commands(mav: Any) -> None:
     mav.arducopter_arm()
     assert ack(mav, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink2.MAV_RESULT_ACCEPTED
-    mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_NAV_TAKEOFF, 0,
-                              math.nan, 0, 0, math.nan, math.nan, math.nan, math.nan)  # fmt: skip
+    mav.mav.command_long_send(
+        mav.target_system, 1, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, math.nan, 0, 0, math.nan, math.nan, math.nan, math.nan
+    )
     assert ack(mav, mavlink2.MAV_CMD_NAV_TAKEOFF).result == mavlink2.MAV_RESULT_ACCEPTED
     assert heartbeat_mode(mav) == "TAKEOFF"
     assert wait_for(mav, "STATUSTEXT", lambda s: "Takeoff complete" in s.text, 8.0) is not None
@@ -228,8 +256,21 @@ def test_takeoff_and_land_commands(mav: Any) -> None:
     from sim_bridge.geo import GeoReference
 
     lat, lon, alt = GeoReference().to_global(up.x + 2.0, up.y, up.z)
-    mav.mav.command_int_send(mav.target_system, 1, mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_CMD_DO_REPOSITION,
-                             0, 0, -1, 1, 0, math.nan, round(lat * 1e7), round(lon * 1e7), alt)  # fmt: skip
+    mav.mav.command_int_send(
+        mav.target_system,
+        1,
+        mavlink2.MAV_FRAME_GLOBAL,
+        mavlink2.MAV_CMD_DO_REPOSITION,
+        0,
+        0,
+        -1,
+        1,
+        0,
+        math.nan,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        alt,
+    )
     assert ack(mav, mavlink2.MAV_CMD_DO_REPOSITION).result == mavlink2.MAV_RESULT_ACCEPTED
     moved = wait_for(mav, "LOCAL_POSITION_NED", lambda p: abs(p.x - up.x - 2.0) < 0.2 and abs(p.vx) < 0.2, 8.0)
     assert moved is not None and moved.z == pytest.approx(up.z, abs=0.3)
@@ -287,8 +328,9 @@ def test_position_target_local_ned_flies_there(mav: Any) -> None:
     target = (1.0, -0.5, -1.5)
 
     def send(ms: int) -> None:
-        mav.mav.set_position_target_local_ned_send(ms, mav.target_system, 1, mavlink2.MAV_FRAME_LOCAL_NED, mask,
-                                                   *target, 0, 0, 0, 0, 0, 0, 0.0, 0)  # fmt: skip
+        mav.mav.set_position_target_local_ned_send(
+            ms, mav.target_system, 1, mavlink2.MAV_FRAME_LOCAL_NED, mask, *target, 0, 0, 0, 0, 0, 0, 0.0, 0
+        )
 
     with Stream(send):
         time.sleep(0.2)
@@ -296,8 +338,17 @@ def test_position_target_local_ned_flies_there(mav: Any) -> None:
         assert ack(mav, mavlink2.MAV_CMD_DO_SET_MODE).result == mavlink2.MAV_RESULT_ACCEPTED
         mav.arducopter_arm()
         assert ack(mav, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink2.MAV_RESULT_ACCEPTED
-        there = wait_for(mav, "LOCAL_POSITION_NED", lambda p: abs(p.x - 1.0) < 0.15 and abs(p.y + 0.5) < 0.15
-                         and abs(p.z + 1.5) < 0.15 and abs(p.vx) + abs(p.vy) + abs(p.vz) < 0.3, 10.0)  # fmt: skip
+        there = wait_for(
+            mav,
+            "LOCAL_POSITION_NED",
+            lambda p: (
+                abs(p.x - 1.0) < 0.15
+                and abs(p.y + 0.5) < 0.15
+                and abs(p.z + 1.5) < 0.15
+                and abs(p.vx) + abs(p.vy) + abs(p.vz) < 0.3
+            ),
+            10.0,
+        )
         assert there is not None
     mav.mav.command_long_send(mav.target_system, 1, mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, 0, math.nan, 0, 0, 0)
     assert ack(mav, mavlink2.MAV_CMD_NAV_LAND).result == mavlink2.MAV_RESULT_ACCEPTED

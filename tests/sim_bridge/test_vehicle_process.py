@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from tests.helpers.vehicle import SimBridge, _udp_free, reserve_instance
 
+
 def test_reserved_instance_ports_are_free_and_exclusive() -> None:
     with reserve_instance() as a:
         assert all(_udp_free(p) for p in (14540 + a, 14580 + a, 18570 + a))

@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from tests.helpers.vehicle import SimBridge, reserve_instance
 
 from geopid.mavlink.signing import Verifier, configure_sender, load_key, parse_key
 from mixer.airframe import default_airframe
@@ -35,6 +34,7 @@ from sim_bridge.params import default_table
 from sim_bridge.plant.state import VehicleState
 from sim_bridge.server import ServerConfig, SimServer
 from sim_bridge.sim import PlantOptions, Simulation
+from tests.helpers.vehicle import SimBridge, reserve_instance
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -83,8 +83,9 @@ class Listener:
         self.sock.close()
 
 
-def make_server(instance: int, lockstep: bool = False, wall: Any = time.monotonic,
-                duration: float | None = None) -> SimServer:  # fmt: skip
+def make_server(
+    instance: int, lockstep: bool = False, wall: Any = time.monotonic, duration: float | None = None
+) -> SimServer:
     sim = Simulation(AIRFRAME, default_table(AIRFRAME, instance + 1), PlantOptions(physics_dt_us=4000))
     return SimServer(sim, ServerConfig(instance=instance, lockstep=lockstep, duration=duration), wall=wall)
 
@@ -252,7 +253,7 @@ def test_a_stream_that_cannot_be_packed_is_reported_once_and_the_rest_flows() ->
         def serve() -> None:
             try:
                 server.run()
-            except BaseException as exc:  # noqa: BLE001 - reported by the assertion below
+            except BaseException as exc:
                 error.append(exc)
 
         t = threading.Thread(target=serve, daemon=True)
@@ -271,8 +272,10 @@ def test_a_stream_that_cannot_be_packed_is_reported_once_and_the_rest_flows() ->
         assert kinds["HEARTBEAT"] >= 1 and kinds["ATTITUDE"] >= 50 and kinds["SYS_STATUS"] >= 2, kinds
         assert kinds["HIGHRES_IMU"] >= 20 and kinds["ACTUATOR_OUTPUT_STATUS"] >= 5, kinds
         said = [t for t in texts(client.messages) if t.startswith("Telemetry:")]
-        assert sorted(said) == ["Telemetry: LOCAL_POSITION_NED not sent (OverflowError)",
-                                "Telemetry: ODOMETRY not sent (OverflowError)"], said  # fmt: skip
+        assert sorted(said) == [
+            "Telemetry: LOCAL_POSITION_NED not sent (OverflowError)",
+            "Telemetry: ODOMETRY not sent (OverflowError)",
+        ], said
         by_id = server.stream_errors_by_id
         assert set(by_id) == {ODOMETRY, LPN} and by_id[ODOMETRY] >= 10 and by_id[LPN] >= 10
         assert server.stream_errors == sum(by_id.values())
@@ -296,8 +299,9 @@ def test_with_signing_an_unsigned_set_message_interval_is_ignored(tmp_path: Path
         verifier = Verifier(key)
 
         def set_interval(mav: M.MAVLink, interval: float) -> None:
-            msg = M.MAVLink_command_long_message(i + 1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, ODOMETRY, interval,
-                                                 0, 0, 0, 0, 0)  # fmt: skip
+            msg = M.MAVLink_command_long_message(
+                i + 1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, ODOMETRY, interval, 0, 0, 0, 0, 0
+            )
             client.sock.sendto(bytes(msg.pack(mav)), dst)
 
         try:
@@ -325,12 +329,16 @@ def _random_messages(rng: random.Random) -> list[Any]:
     b = lambda: rng.randrange(256)  # noqa: E731
     return [
         M.MAVLink_set_actuator_control_target_message(rng.randrange(2**64), b(), b(), b(), [f() for _ in range(8)]),
-        M.MAVLink_set_attitude_target_message(rng.randrange(2**32), b(), b(), b(), [f() for _ in range(4)],
-                                              f(), f(), f(), f()),  # fmt: skip
-        M.MAVLink_hil_actuator_controls_message(rng.randrange(2**64), [f() for _ in range(16)], b(), rng.randrange(2**64)),
+        M.MAVLink_set_attitude_target_message(
+            rng.randrange(2**32), b(), b(), b(), [f() for _ in range(4)], f(), f(), f(), f()
+        ),
+        M.MAVLink_hil_actuator_controls_message(
+            rng.randrange(2**64), [f() for _ in range(16)], b(), rng.randrange(2**64)
+        ),
         M.MAVLink_heartbeat_message(b(), b(), b(), rng.randrange(2**32), b(), 3),
-        M.MAVLink_set_position_target_local_ned_message(rng.randrange(2**32), b(), b(), b(), rng.randrange(2**16),
-                                                        *[f() for _ in range(11)]),  # fmt: skip
+        M.MAVLink_set_position_target_local_ned_message(
+            rng.randrange(2**32), b(), b(), b(), rng.randrange(2**16), *[f() for _ in range(11)]
+        ),
     ]
 
 
@@ -338,8 +346,13 @@ def _fields(m: Any) -> list[Any]:
     out = []
     for name in m.get_fieldnames():
         v = getattr(m, name)
-        out.append([struct.pack("<d", x) for x in v] if isinstance(v, list) else
-                   struct.pack("<d", v) if isinstance(v, float) else v)  # fmt: skip
+        out.append(
+            [struct.pack("<d", x) for x in v]
+            if isinstance(v, list)
+            else struct.pack("<d", v)
+            if isinstance(v, float)
+            else v
+        )
     return out
 
 
@@ -377,8 +390,11 @@ def test_fast_decode_equals_pymavlink_and_leaves_bad_frames_to_it() -> None:
             assert m.get_type() == r.get_type() and _fields(m) == _fields(r)
             assert bytes(m.get_msgbuf()) == bytes(r.get_msgbuf()) and m.get_crc() == r.get_crc()
             assert vars(m.get_header()) == vars(r.get_header())
-            assert (m.get_srcSystem(), m.get_srcComponent(), m.get_seq()) == (r.get_srcSystem(), r.get_srcComponent(),
-                                                                              r.get_seq())  # fmt: skip
+            assert (m.get_srcSystem(), m.get_srcComponent(), m.get_seq()) == (
+                r.get_srcSystem(),
+                r.get_srcComponent(),
+                r.get_seq(),
+            )
     finally:
         sender.close()
         link.close()
@@ -403,8 +419,9 @@ def test_lockstep_setpoints_take_effect_sim_ls_delay_ticks_late() -> None:
             def tick() -> None:  # answer the current tick with a set-point of its own value
                 u = 0.2 + 0.001 * len(sent)
                 sent.append(u)
-                ep.handle(M.MAVLink_set_actuator_control_target_message(sim.t_us, 0, i + 1, 1, [u] * 4 + [0.0] * 4),
-                          link)  # fmt: skip
+                ep.handle(
+                    M.MAVLink_set_actuator_control_target_message(sim.t_us, 0, i + 1, 1, [u] * 4 + [0.0] * 4), link
+                )
 
             for _ in range(20):
                 tick()

@@ -42,8 +42,15 @@ ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "scripts" / "demo"
 COMPANION = Path(sys.executable).parent / "companion"
 
-SUMMARY_ROWS = ("attitude error RMS / max", "rate error |omega| RMS", "position error RMS", "loop rate",
-                "loop jitter p50 / p99 / max", "missed deadlines", "recording")
+SUMMARY_ROWS = (
+    "attitude error RMS / max",
+    "rate error |omega| RMS",
+    "position error RMS",
+    "loop rate",
+    "loop jitter p50 / p99 / max",
+    "missed deadlines",
+    "recording",
+)
 
 
 class DemoRun:
@@ -53,8 +60,15 @@ class DemoRun:
     def __init__(self, args: list[str], tmp: Path, cwd: Path = ROOT, env: dict[str, str] | None = None) -> None:
         self.out_path, self.err_path = tmp / "demo.out", tmp / "demo.err"
         self._out, self._err = open(self.out_path, "wb"), open(self.err_path, "wb")
-        self.proc = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=self._out, stderr=self._err, cwd=cwd,
-                                     env={**os.environ, **(env or {})}, preexec_fn=_child_setup)
+        self.proc = subprocess.Popen(
+            args,
+            stdin=subprocess.DEVNULL,
+            stdout=self._out,
+            stderr=self._err,
+            cwd=cwd,
+            env={**os.environ, **(env or {})},
+            preexec_fn=_child_setup,
+        )
 
     def wait(self, timeout: float = 600.0) -> int:
         try:
@@ -94,7 +108,14 @@ def demo(tmp_path):
 
 
 def common(tmp: Path, instance: int) -> list[str]:
-    return ["--instance", str(instance), "--report", str(tmp / "report.json"), "--vehicle-log", str(tmp / "vehicle.log")]
+    return [
+        "--instance",
+        str(instance),
+        "--report",
+        str(tmp / "report.json"),
+        "--vehicle-log",
+        str(tmp / "vehicle.log"),
+    ]
 
 
 def check_summary(stdout: str, files: list[Path]) -> None:
@@ -216,8 +237,9 @@ def test_demo_refuses_an_instance_whose_ports_are_taken(demo, sitl_instance, tmp
     _, port = instance_ports(sitl_instance)["offboard"]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", port))  # someone else's vehicle is there
-        run = demo("--instance", str(sitl_instance), "--rerun", "off", "--vehicle-log", str(tmp_path / "v.log"),
-                   script=False)
+        run = demo(
+            "--instance", str(sitl_instance), "--rerun", "off", "--vehicle-log", str(tmp_path / "v.log"), script=False
+        )
         assert run.wait(120) == 2
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and f"--instance {sitl_instance}: its ports" in lines[0] and f"udp {port}" in lines[0]
@@ -233,8 +255,16 @@ def test_demo_spawn_streams_both_processes_into_one_viewer(demo, sitl_instance, 
     from geopid.view.screenshot import HeadlessViewer
 
     with HeadlessViewer() as viewer:  # the viewer rerun's spawn finds listening on its port
-        run = demo("--lockstep", "--duration", "3", "--rerun", f"spawn:{viewer.port}", "--recording-id", "demo-live",
-                   *common(tmp_path, sitl_instance))
+        run = demo(
+            "--lockstep",
+            "--duration",
+            "3",
+            "--rerun",
+            f"spawn:{viewer.port}",
+            "--recording-id",
+            "demo-live",
+            *common(tmp_path, sitl_instance),
+        )
         assert run.wait() == 0, run.stderr[-3000:]
         assert f"streaming to the native viewer at {viewer.url}" in run.stderr
         rep = json.loads((tmp_path / "report.json").read_text())
@@ -244,8 +274,22 @@ def test_demo_spawn_streams_both_processes_into_one_viewer(demo, sitl_instance, 
         assert store.endswith(":demo-live") and t0 == 0.0
         assert [r.store_id for r in viewer.client.get_state().recordings] == [store]  # one flight
         paths = {e.entity_path for e in viewer.client.get_recording_schema(store, paths_only=True).entities}
-        vehicle_side = {E.VEHICLE, E.VEHICLE_FRAME, E.VEHICLE_MOTORS, E.PATH_FLOWN, E.PLOT_BODY_RATE, E.events_path("vehicle")}
-        companion_side = {E.DESIRED, E.VEHICLE_THRUST, E.PATH_DESIRED, E.PLOT_ATT_ERR, E.PLOT_F_I, E.events_path("companion")}
+        vehicle_side = {
+            E.VEHICLE,
+            E.VEHICLE_FRAME,
+            E.VEHICLE_MOTORS,
+            E.PATH_FLOWN,
+            E.PLOT_BODY_RATE,
+            E.events_path("vehicle"),
+        }
+        companion_side = {
+            E.DESIRED,
+            E.VEHICLE_THRUST,
+            E.PATH_DESIRED,
+            E.PLOT_ATT_ERR,
+            E.PLOT_F_I,
+            E.events_path("companion"),
+        }
         assert {"/" + p for p in vehicle_side | companion_side} <= paths
         res = viewer.screenshot(tmp_path / "live.png")
         assert res.view_problems == []
@@ -259,8 +303,17 @@ def test_demo_auto_without_display_serves_and_saves_both_processes(demo, sitl_in
 
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     with HeadlessViewer() as viewer:
-        run = demo("--lockstep", "--duration", "30", "--recording-id", "demo-auto", *common(tmp_path, sitl_instance),
-                   script=False, cwd=tmp_path, env=env)
+        run = demo(
+            "--lockstep",
+            "--duration",
+            "30",
+            "--recording-id",
+            "demo-auto",
+            *common(tmp_path, sitl_instance),
+            script=False,
+            cwd=tmp_path,
+            env=env,
+        )
         wait_for_text(run.err_path, "web viewer: http://127.0.0.1:", run.proc)
         url = re.search(r"serving at (rerun\+http://127\.0\.0\.1:\d+/proxy)", run.stderr).group(1)
         viewer.client.open([url])  # mid-flight, while the companion serves
@@ -307,19 +360,27 @@ def _ensure_venv(tmp: Path, fresh: bool, rc: int = 0) -> subprocess.CompletedPro
     fake_python.write_text(FAKE_VENV_PYTHON)
     fake_python.chmod(0o755)
     system_py = bindir / "python3"
-    system_py.write_text(textwrap.dedent(f"""\
+    system_py.write_text(
+        textwrap.dedent(f"""\
         #!/usr/bin/env bash
         if [ "$1 $2" = "-m venv" ]; then mkdir -p "$3/bin" && cp {fake_python} "$3/bin/python"; exit 0; fi
         exec {sys.executable} "$@"
-    """))
+    """)
+    )
     system_py.chmod(0o755)
     if not fresh:
         (tmp / ".venv" / "bin").mkdir(parents=True, exist_ok=True)
         (tmp / ".venv" / "bin" / "python").write_bytes(fake_python.read_bytes())
         (tmp / ".venv" / "bin" / "python").chmod(0o755)
     env = dict(os.environ, PYTHON=str(system_py), FAKE_PIP_RC=str(rc))
-    return subprocess.run(["bash", "-c", f"set -euo pipefail; source {ROOT / 'scripts' / '_venv.sh'}; ensure_venv"],
-                          cwd=tmp, env=env, capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        ["bash", "-c", f"set -euo pipefail; source {ROOT / 'scripts' / '_venv.sh'}; ensure_venv"],
+        cwd=tmp,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 def test_install_output_goes_to_a_log_on_success(tmp_path):

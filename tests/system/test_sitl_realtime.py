@@ -55,8 +55,18 @@ def test_takeoff_hover_land_disarm_in_real_time(sitl_vehicle, sitl_companion, mo
     assert code == 0, err[-3000:]
     rep = run.report()
     phases = [p["phase"] for p in rep["phases"]]
-    assert phases == ["wait-state", "prestream", "offboard", "arm", "takeoff", "settle", "mission", "land",
-                      "disarm", "done"]
+    assert phases == [
+        "wait-state",
+        "prestream",
+        "offboard",
+        "arm",
+        "takeoff",
+        "settle",
+        "mission",
+        "land",
+        "disarm",
+        "done",
+    ]
     assert "vehicle disarmed" in err
     # the summary table is printed at the end
     out = run.stdout()

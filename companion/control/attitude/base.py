@@ -27,8 +27,9 @@ PD, the classic Euler-angle PID and the PX4-style cascade) follows
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -84,9 +85,7 @@ class AttitudeController(Protocol):
 
     name: str
 
-    def update(
-        self, R: Array, Omega: Array, ref: Any, dt: float, saturated: bool = False
-    ) -> Array:
+    def update(self, R: Array, Omega: Array, ref: Any, dt: float, saturated: bool = False) -> Array:
         """Torque (3,) N m for attitude ``R`` (3, 3), body rate ``Omega`` (3,) rad/s."""
         ...
 
@@ -191,7 +190,9 @@ def make_attitude_controller(control_cfg: Any, airframe: Any, name: str | None =
     """
     kind = name if name is not None else getattr(control_cfg, "attitude", "geometric_pid")
     if kind not in CONTROLLER_NAMES:
-        raise ValueError(f"control.attitude: unknown controller {kind!r}; expected one of {', '.join(CONTROLLER_NAMES)}")
+        raise ValueError(
+            f"control.attitude: unknown controller {kind!r}; expected one of {', '.join(CONTROLLER_NAMES)}"
+        )
     gains = getattr(control_cfg, "attitude_gains", None)
     variant = getattr(control_cfg, "variant", "corrected")
     j = inertia_of(airframe)

@@ -59,7 +59,8 @@ uses the integral before the step).
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -72,7 +73,9 @@ Array = NDArray[np.float64]
 _COS_PITCH_MIN = 1e-6
 
 
-def _euler_and_rates(r: Sequence[Sequence[float]], w: Sequence[float]) -> tuple[float, float, float, float, float, float]:
+def _euler_and_rates(
+    r: Sequence[Sequence[float]], w: Sequence[float]
+) -> tuple[float, float, float, float, float, float]:
     """ZYX angles ``(roll, pitch, yaw)`` of ``r`` (rows) and their rates for body rate ``w``."""
     pitch = -math.asin(max(-1.0, min(1.0, r[2][0])))
     roll = math.atan2(r[2][1], r[2][2])
@@ -144,7 +147,7 @@ class EulerPID:
         k_I: float,
         wrap_yaw: bool = True,
         name: str | None = None,
-    ) -> "EulerPID":
+    ) -> EulerPID:
         """Gains whose hover linearisation matches the geometric PID's (module docstring).
 
         ``K``, ``k_P``, ``k_D``, ``k_I`` are the geometric gains (checked as
@@ -213,8 +216,12 @@ class EulerPID:
 
     def evaluate(self, R: ArrayLike, Omega: ArrayLike, ref: Any, integral: ArrayLike) -> tuple[Array, Array]:
         """Pure form: ``(tau (3,) N m, d integral/dt = e (3,) rad)`` for a given integral state."""
-        out = self._law(np.asarray(R, dtype=float), np.asarray(Omega, dtype=float), ref,
-                        [float(x) for x in as_vector3(integral, "integral")])
+        out = self._law(
+            np.asarray(R, dtype=float),
+            np.asarray(Omega, dtype=float),
+            ref,
+            [float(x) for x in as_vector3(integral, "integral")],
+        )
         return np.array(out[0]), np.array(out[1])
 
     def update(self, R: Array, Omega: Array, ref: Any, dt: float, saturated: bool = False) -> Array:

@@ -118,7 +118,8 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -233,7 +234,7 @@ class GeometricPID:
         self._last: tuple[Any, ...] | None = None
 
     @classmethod
-    def from_gains(cls, J: Any, gains: Any, **kwargs: Any) -> "GeometricPID":
+    def from_gains(cls, J: Any, gains: Any, **kwargs: Any) -> GeometricPID:
         """Build from an object with ``K``, ``k_P``, ``k_D``, ``k_I`` (``scenario.AttitudeGains``)."""
         return cls(J, gains.K, gains.k_P, gains.k_D, gains.k_I, **kwargs)
 
@@ -255,17 +256,20 @@ class GeometricPID:
 
     # ------------------------------------------------------------------- law
 
-    def _law(
-        self, R: Any, Omega: Any, ref: Any, f: Sequence[float]
-    ) -> tuple[float, ...]:
+    def _law(self, R: Any, Omega: Any, ref: Any, f: Sequence[float]) -> tuple[float, ...]:
         """Torque terms and dF_I/dt for the state, as a flat tuple of floats (no state change).
 
         Returns ``(tau(3), dF(3), Q(9), omega(3), S(3), tau_P(3), tau_D(3),
         tau_I(3), tau_ff(3), tau_c(3))``.
         """
         try:
-            if (R.shape != _S33 or Omega.shape != _S3 or ref.R_d.shape != _S33
-                    or ref.Omega_d.shape != _S3 or ref.dOmega_d.shape != _S3):
+            if (
+                R.shape != _S33
+                or Omega.shape != _S3
+                or ref.R_d.shape != _S33
+                or ref.Omega_d.shape != _S3
+                or ref.dOmega_d.shape != _S3
+            ):
                 raise ValueError
             r = R.tolist()
             d = ref.R_d.tolist()
@@ -278,7 +282,9 @@ class GeometricPID:
             Omega = as_vector3(Omega, "Omega")
             for fld in ("R_d", "Omega_d", "dOmega_d"):
                 if not hasattr(ref, fld):
-                    raise ValueError(f"ref: expected an AttitudeReference (R_d, Omega_d, dOmega_d), got {ref!r}") from None
+                    raise ValueError(
+                        f"ref: expected an AttitudeReference (R_d, Omega_d, dOmega_d), got {ref!r}"
+                    ) from None
             r = R.tolist()
             d = as_rotation(ref.R_d, "ref.R_d").tolist()
             w = Omega.tolist()
@@ -364,10 +370,42 @@ class GeometricPID:
                 "or F_I contain NaN/inf or overflow"
             )
         return (
-            t0, t1, t2, df0, df1, df2,
-            q00, q01, q02, q10, q11, q12, q20, q21, q22,
-            e0, e1, e2, s0, s1, s2,
-            tp0, tp1, tp2, td0, td1, td2, ti0, ti1, ti2, ff0, ff1, ff2, tc0, tc1, tc2,
+            t0,
+            t1,
+            t2,
+            df0,
+            df1,
+            df2,
+            q00,
+            q01,
+            q02,
+            q10,
+            q11,
+            q12,
+            q20,
+            q21,
+            q22,
+            e0,
+            e1,
+            e2,
+            s0,
+            s1,
+            s2,
+            tp0,
+            tp1,
+            tp2,
+            td0,
+            td1,
+            td2,
+            ti0,
+            ti1,
+            ti2,
+            ff0,
+            ff1,
+            ff2,
+            tc0,
+            tc1,
+            tc2,
         )
 
     def evaluate(self, R: ArrayLike, Omega: ArrayLike, ref: Any, F_I: ArrayLike) -> tuple[Array, Array]:
@@ -375,13 +413,12 @@ class GeometricPID:
 
         No state changes; for continuous-time simulation and analysis (eq. (7), (8)).
         """
-        out = self._law(np.asarray(R, dtype=float), np.asarray(Omega, dtype=float), ref,
-                        [float(x) for x in as_vector3(F_I, "F_I")])
+        out = self._law(
+            np.asarray(R, dtype=float), np.asarray(Omega, dtype=float), ref, [float(x) for x in as_vector3(F_I, "F_I")]
+        )
         return np.array(out[0:3]), np.array(out[3:6])
 
-    def update(
-        self, R: Array, Omega: Array, ref: Any, dt: float, saturated: bool = False
-    ) -> Array:
+    def update(self, R: Array, Omega: Array, ref: Any, dt: float, saturated: bool = False) -> Array:
         """Torque (3,) N m (body FRD) for ``R`` (3, 3) body->world and ``Omega`` (3,) rad/s body.
 
         Uses ``F_I[k]`` for the torque, then advances ``F_I`` by explicit Euler
@@ -396,8 +433,9 @@ class GeometricPID:
         self._advance(out, dt, saturated)
         return np.array(out[0:3])
 
-    def update_floats(self, r: Any, w: Any, d: Any, a: Any, b: Any, dt: float,
-                      saturated: bool = False) -> tuple[float, ...]:
+    def update_floats(
+        self, r: Any, w: Any, d: Any, a: Any, b: Any, dt: float, saturated: bool = False
+    ) -> tuple[float, ...]:
         """:meth:`update` on plain floats (the control stack's hot path), same arithmetic.
 
         ``r``, ``d``: rows of ``R`` and ``R_d`` (``ndarray.tolist()`` of the (3, 3)); ``w``,

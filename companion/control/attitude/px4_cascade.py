@@ -44,8 +44,8 @@ class Px4CascadeAttitude:
     """
 
     def __init__(self, airframe: Any, name: str = "px4_cascade", **kwargs: Any) -> None:
-        from mixer.airframe import Airframe
         from geopid.px4.cascade import Px4Cascade
+        from mixer.airframe import Airframe
 
         if not isinstance(airframe, Airframe):
             raise ValueError(
@@ -75,8 +75,16 @@ class Px4CascadeAttitude:
         """
         integ = self.cascade.rate.integral
         tau = self.cascade.update(R, Omega, ref, dt, saturated)
-        self._last = (np.array(R, dtype=float), np.array(Omega, dtype=float), ref, tau.copy(), integ,
-                      self.cascade.rate_setpoint, self.cascade.normalized_torque, saturated)
+        self._last = (
+            np.array(R, dtype=float),
+            np.array(Omega, dtype=float),
+            ref,
+            tau.copy(),
+            integ,
+            self.cascade.rate_setpoint,
+            self.cascade.normalized_torque,
+            saturated,
+        )
         return tau
 
     @property

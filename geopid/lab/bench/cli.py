@@ -41,8 +41,7 @@ import time
 import traceback
 from pathlib import Path
 
-
-from geopid.lab.bench.core import Row, format_rows, log, machine_info, markdown_rows, skipped_row  # noqa: E402
+from geopid.lab.bench.core import Row, format_rows, log, machine_info, markdown_rows, skipped_row
 
 SECTIONS = {
     1: "plant step (one vehicle) vs rotorpy",
@@ -67,8 +66,10 @@ def _in_order(section: int, rows: list[Row]) -> list[Row]:
     from geopid.lab.bench.names import expected_names
 
     by_name = {r.name: r for r in rows}
-    out = [by_name.pop(name, None) or skipped_row(name, unit, "not produced by this run", section)
-           for name, unit in expected_names(section)]
+    out = [
+        by_name.pop(name, None) or skipped_row(name, unit, "not produced by this run", section)
+        for name, unit in expected_names(section)
+    ]
     return out + list(by_name.values())
 
 
@@ -130,12 +131,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="short versions (about 1-2 minutes), rotorpy optional")
     ap.add_argument("--only", default=None, metavar="1,2,...", help="run only these sections (others: skipped rows)")
     ap.add_argument("--repeats", type=int, default=None, help="repeats per figure (default 3 quick, 7 full)")
-    ap.add_argument("--vehicle-baseline", type=Path, default=None, metavar="DIR",
-                    help="a directory holding another sim_bridge package (e.g. a copy from before a change): "
-                         "figure 4 also flies it and this vehicle in turn and reports the ratio")
-    ap.add_argument("--companion-baseline", type=Path, default=None, metavar="DIR",
-                    help="a directory holding another companion package (e.g. a copy of the tree from before a "
-                         "change): figure 4 also flies it and this companion in turn and reports the ratio")
+    ap.add_argument(
+        "--vehicle-baseline",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="a directory holding another sim_bridge package (e.g. a copy from before a change): "
+        "figure 4 also flies it and this vehicle in turn and reports the ratio",
+    )
+    ap.add_argument(
+        "--companion-baseline",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="a directory holding another companion package (e.g. a copy of the tree from before a "
+        "change): figure 4 also flies it and this companion in turn and reports the ratio",
+    )
     ns = ap.parse_args(argv)
     if ns.companion_baseline is not None:
         if not (ns.companion_baseline / "companion" / "__init__.py").is_file():
@@ -162,12 +173,17 @@ def main(argv: list[str] | None = None) -> int:
     met = [r for r in rows if r.met is True]
     missed = [r for r in rows if r.met is False]
     skipped = [r for r in rows if r.skipped]
-    print(f"\ntargets met: {len(met)}, not met: {len(missed)} ({', '.join(r.name for r in missed) or 'none'}), "
-          f"skipped rows: {len(skipped)}; {wall:.0f} s")
+    print(
+        f"\ntargets met: {len(met)}, not met: {len(missed)} ({', '.join(r.name for r in missed) or 'none'}), "
+        f"skipped rows: {len(skipped)}; {wall:.0f} s"
+    )
     doc = {
         "command": " ".join(["scripts/bench.py"] + (argv if argv is not None else sys.argv[1:])),
-        "quick": ns.quick, "wall_s": wall, "machine": machine,
-        "rows": [r.as_dict() for r in rows], "profiles": profiles,
+        "quick": ns.quick,
+        "wall_s": wall,
+        "machine": machine,
+        "rows": [r.as_dict() for r in rows],
+        "profiles": profiles,
     }
     if ns.json is not None:
         ns.json.parent.mkdir(parents=True, exist_ok=True)

@@ -30,13 +30,17 @@ from geopid.lab.bench.core import ROTORPY_MISSING, Row, calibrate, log, median, 
 H = 0.01
 
 
-PART_KEYS = ("reference_sample", "positioncontroller_update", "finitedifferenceattitudereference_update",
-             "geometricpid_update", "allocator_allocate")
+PART_KEYS = (
+    "reference_sample",
+    "positioncontroller_update",
+    "finitedifferenceattitudereference_update",
+    "geometricpid_update",
+    "allocator_allocate",
+)
 PART_LABELS = {
     "reference_sample": "Reference.sample (companion.control.reference)",
     "positioncontroller_update": "PositionController.update (companion.control.position)",
-    "finitedifferenceattitudereference_update":
-        "FiniteDifferenceAttitudeReference.update (companion.control.attitude_reference)",
+    "finitedifferenceattitudereference_update": "FiniteDifferenceAttitudeReference.update (companion.control.attitude_reference)",
     "geometricpid_update": "GeometricPID.update (companion.control.attitude.geometric_pid)",
     "allocator_allocate": "Allocator.allocate (mixer.allocation)",
     "controlstack_step_total": "ControlStack.step, total (companion.control_stack)",
@@ -48,8 +52,8 @@ class Replay:
     """A recorded flight and fresh controllers that replay it."""
 
     def __init__(self, duration: float) -> None:
-        from geopid.lab import offline as ol
         from companion.state_estimate import make_state
+        from geopid.lab import offline as ol
         from geopid.scenario import load_scenario
         from geopid.so3 import quat_from_matrix
 
@@ -65,9 +69,9 @@ class Replay:
         self._fresh()
 
     def _fresh(self) -> None:
-        from geopid.lab import offline as ol
         from companion.control_stack import ControlStack
         from companion.outputs import OutputMode
+        from geopid.lab import offline as ol
 
         self.comp = ol.build(self.sc)
         self.stack = ControlStack(self.sc, self.af, OutputMode.MOTORS, H)
@@ -161,7 +165,7 @@ def controller_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any
 
     base: list[float] = []
     ours: dict[str, list[float]] = {"stack": [], "composite": []}
-    for r in range(repeats):
+    for _r in range(repeats):
         if rp is not None:
             base.append(paired_rates(rp.controller_updates, None, n_base, 0, 1).ours[0])
         ours["stack"].append(paired_rates(rep.run_stack, None, n_stack, 0, 1).ours[0])
@@ -176,8 +180,17 @@ def controller_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any
     for key in ("stack", "composite"):
         a = ours[key]
         us = [1e6 / x for x in a]
-        row = Row(f"controller.{key}", median(us), "us/call", baseline=base_label, target="ratio >= 5",
-                  spread=spread(us), repeats=len(a), section=3, note=notes[key])
+        row = Row(
+            f"controller.{key}",
+            median(us),
+            "us/call",
+            baseline=base_label,
+            target="ratio >= 5",
+            spread=spread(us),
+            repeats=len(a),
+            section=3,
+            note=notes[key],
+        )
         if rp is not None:
             b_us = [1e6 / x for x in base]
             ratios = [x / y for x, y in zip(a, base)]  # our calls/s over theirs = their us over ours

@@ -80,11 +80,11 @@ def _clean(x: Any) -> Any:
     return x
 
 
-def skipped_row(name: str, unit: str, note: str, section: int, baseline: str | None = None,
-                target: str | None = None) -> Row:
+def skipped_row(
+    name: str, unit: str, note: str, section: int, baseline: str | None = None, target: str | None = None
+) -> Row:
     """A row that could not be measured; present in the output with ``note``."""
-    return Row(name, None, unit, baseline=baseline, target=target, met=None, skipped=True, note=note,
-               section=section)
+    return Row(name, None, unit, baseline=baseline, target=target, met=None, skipped=True, note=note, section=section)
 
 
 # ---------------------------------------------------------------------- statistics
@@ -151,8 +151,9 @@ class Paired:
         return [a / b for a, b in zip(self.ours, self.base)]
 
 
-def paired_rates(ours: Callable[[int], Any], base: Callable[[int], Any] | None, n_ours: int, n_base: int,
-                 repeats: int) -> Paired:
+def paired_rates(
+    ours: Callable[[int], Any], base: Callable[[int], Any] | None, n_ours: int, n_base: int, repeats: int
+) -> Paired:
     """Interleaved rates (ops/s) of ``ours`` and ``base`` (None: no baseline), ``repeats`` times."""
     a: list[float] = []
     b: list[float] = []
@@ -228,7 +229,7 @@ def profile_top(fn: Callable[[], Any], top: int = 8, prefer: str = "auto") -> tu
 def _short(path: str) -> str:
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     if path.startswith(root + os.sep):
-        return path[len(root) + 1:]
+        return path[len(root) + 1 :]
     if "site-packages" in path:
         return path.split("site-packages" + os.sep, 1)[1]
     return os.path.basename(path) if path.startswith("/") else path
@@ -260,7 +261,8 @@ def machine_info() -> dict[str, Any]:
 
         blas = [
             {k: d.get(k) for k in ("internal_api", "version", "architecture", "num_threads")}
-            for d in threadpool_info() if d.get("user_api") == "blas"
+            for d in threadpool_info()
+            if d.get("user_api") == "blas"
         ]
         info["blas"] = blas
     except ImportError:
@@ -308,10 +310,18 @@ def format_rows(rows: Sequence[Row]) -> str:
     body = []
     for r in rows:
         met = "skip" if r.skipped else ("-" if r.met is None else ("yes" if r.met else "NO"))
-        body.append((
-            r.name, fmt_num(r.value), fmt_num(r.spread, 2) if r.spread is not None else "", r.unit,
-            fmt_num(r.baseline_value), fmt_num(r.ratio), r.target or "", met,
-        ))
+        body.append(
+            (
+                r.name,
+                fmt_num(r.value),
+                fmt_num(r.spread, 2) if r.spread is not None else "",
+                r.unit,
+                fmt_num(r.baseline_value),
+                fmt_num(r.ratio),
+                r.target or "",
+                met,
+            )
+        )
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths)), "  ".join("-" * w for w in widths)]
     lines += ["  ".join(c.ljust(w) for c, w in zip(b, widths)) for b in body]
@@ -320,15 +330,30 @@ def format_rows(rows: Sequence[Row]) -> str:
 
 def markdown_rows(rows: Sequence[Row]) -> str:
     """``rows`` as a Markdown table (docs/benchmarks.md)."""
-    out = ["| figure | value | ± | unit | baseline | baseline value | ratio | target | met | note |",
-           "|---|---:|---:|---|---|---:|---:|---|---|---|"]
+    out = [
+        "| figure | value | ± | unit | baseline | baseline value | ratio | target | met | note |",
+        "|---|---:|---:|---|---|---:|---:|---|---|---|",
+    ]
     for r in rows:
         met = "skipped" if r.skipped else ("" if r.met is None else ("**yes**" if r.met else "**no**"))
-        out.append("| " + " | ".join((
-            f"`{r.name}`", fmt_num(r.value), fmt_num(r.spread, 2) if r.spread is not None else "", r.unit,
-            r.baseline or "", fmt_num(r.baseline_value), fmt_num(r.ratio), r.target or "", met,
-            r.note.replace("|", "/"),
-        )) + " |")
+        out.append(
+            "| "
+            + " | ".join(
+                (
+                    f"`{r.name}`",
+                    fmt_num(r.value),
+                    fmt_num(r.spread, 2) if r.spread is not None else "",
+                    r.unit,
+                    r.baseline or "",
+                    fmt_num(r.baseline_value),
+                    fmt_num(r.ratio),
+                    r.target or "",
+                    met,
+                    r.note.replace("|", "/"),
+                )
+            )
+            + " |"
+        )
     return "\n".join(out)
 
 

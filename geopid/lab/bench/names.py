@@ -14,22 +14,57 @@ _EXPECTED: dict[int, list[tuple[str, str]]] = {
     1: [(f"plant.step.{v}", "steps/s") for v in PLANT_VARIANTS],
     2: [(f"batch.n{n}", "vehicle-steps/s") for n in BATCH_SIZES],
     3: [("controller.stack", "us/call"), ("controller.composite", "us/call")]
-    + [(f"controller.part.{p}", "us/call") for p in (
-        "reference_sample", "positioncontroller_update", "finitedifferenceattitudereference_update",
-        "geometricpid_update", "allocator_allocate", "controlstack_step_total", "controlstack_step_minus")],
-    4: [("sitl.lockstep.rtf", "x real time"), ("sitl.lockstep.wall_30s", "s"), ("sitl.lockstep.command_wall", "s"),
-        ("sitl.lockstep.ticks_per_s", "ticks/s"), ("sitl.lockstep.cpu_per_tick_companion", "ms"),
-        ("sitl.lockstep.cpu_per_tick_vehicle", "ms"), ("sitl.udp_pingpong", "round trips/s"),
-        ("sitl.lockstep.rtf_vs_baseline", "ratio"), ("sitl.lockstep.rtf_vs_companion_baseline", "ratio")],
-    5: [(f"rt.{mode}.{k}", unit) for mode in ("off", "on") for k, unit in (
-        ("jitter_p50", "ms"), ("jitter_p99", "ms"), ("jitter_max", "ms"), ("missed", "ticks"),
-        ("missed_frac", "%"), ("loop_hz", "Hz"), ("step_p50", "ms"), ("cpu_companion", "%"), ("cpu_vehicle", "%"))]
-    + [("rt.rerun_ratio.step_p50", "on/off"), ("rt.rerun_ratio.jitter_p99", "on/off"),
-       ("rt.bare.jitter_p99", "ms"), ("rt.bare.missed_frac", "%")],
-    6: [("mem.companion.growth", "%"), ("mem.vehicle.growth", "%"), ("mem.companion.rss", "MB"),
-        ("mem.vehicle.rss", "MB")],
-    7: [("scale.realtime.max_pairs", "pairs")]
-    + [(f"scale.lockstep.k{k}", "sim-s/wall-s") for k in LOCKSTEP_PAIRS],
+    + [
+        (f"controller.part.{p}", "us/call")
+        for p in (
+            "reference_sample",
+            "positioncontroller_update",
+            "finitedifferenceattitudereference_update",
+            "geometricpid_update",
+            "allocator_allocate",
+            "controlstack_step_total",
+            "controlstack_step_minus",
+        )
+    ],
+    4: [
+        ("sitl.lockstep.rtf", "x real time"),
+        ("sitl.lockstep.wall_30s", "s"),
+        ("sitl.lockstep.command_wall", "s"),
+        ("sitl.lockstep.ticks_per_s", "ticks/s"),
+        ("sitl.lockstep.cpu_per_tick_companion", "ms"),
+        ("sitl.lockstep.cpu_per_tick_vehicle", "ms"),
+        ("sitl.udp_pingpong", "round trips/s"),
+        ("sitl.lockstep.rtf_vs_baseline", "ratio"),
+        ("sitl.lockstep.rtf_vs_companion_baseline", "ratio"),
+    ],
+    5: [
+        (f"rt.{mode}.{k}", unit)
+        for mode in ("off", "on")
+        for k, unit in (
+            ("jitter_p50", "ms"),
+            ("jitter_p99", "ms"),
+            ("jitter_max", "ms"),
+            ("missed", "ticks"),
+            ("missed_frac", "%"),
+            ("loop_hz", "Hz"),
+            ("step_p50", "ms"),
+            ("cpu_companion", "%"),
+            ("cpu_vehicle", "%"),
+        )
+    ]
+    + [
+        ("rt.rerun_ratio.step_p50", "on/off"),
+        ("rt.rerun_ratio.jitter_p99", "on/off"),
+        ("rt.bare.jitter_p99", "ms"),
+        ("rt.bare.missed_frac", "%"),
+    ],
+    6: [
+        ("mem.companion.growth", "%"),
+        ("mem.vehicle.growth", "%"),
+        ("mem.companion.rss", "MB"),
+        ("mem.vehicle.rss", "MB"),
+    ],
+    7: [("scale.realtime.max_pairs", "pairs")] + [(f"scale.lockstep.k{k}", "sim-s/wall-s") for k in LOCKSTEP_PAIRS],
 }
 
 

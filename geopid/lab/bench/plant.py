@@ -27,8 +27,8 @@ H = 0.01  # s, the paper's step (ARCHITECTURE.md section 8)
 def _recorded_flight(duration: float) -> tuple[Any, list[Any], list[Any]]:
     """Scenario, states and commands of an offline paper-helix flight through the mixer."""
     from geopid.lab import offline as ol
-    from mixer.thrust_curve import command_to_thrust
     from geopid.scenario import load_scenario
+    from mixer.thrust_curve import command_to_thrust
     from sim_bridge.plant import VehicleState
 
     sc = load_scenario("paper-helix", ["plant.actuation=motors"])
@@ -76,6 +76,7 @@ def plant_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any]]:
     def make(integrator: str, lag: float | None, wrench: bool):
         q = Quadrotor(af, integrator=integrator, motor_time_constant=lag, disturbance=dist, ground=sc.plant.ground)
         if wrench:
+
             def run(n: int) -> None:
                 sw = q.step_wrench
                 for k in range(n):
@@ -83,11 +84,13 @@ def plant_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any]]:
                     f, tq = wrench_in[j]
                     sw(states[j], f, tq, H)
         else:
+
             def run(n: int) -> None:
                 st = q.step
                 for k in range(n):
                     j = k % m
                     st(states[j], cmds[j], H)
+
         return q, run
 
     runs = {name: make(integ, lag, wr) for name, integ, lag, wr in VARIANTS}
@@ -105,7 +108,7 @@ def plant_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any]]:
     # Interleave: per repeat, rotorpy once, then every variant of ours.
     ours: dict[str, list[float]] = {name: [] for name in runs}
     base: list[float] = []
-    for r in range(repeats):
+    for _r in range(repeats):
         if rp is not None:
             base += paired_rates(rp.steps, None, n_base, 0, 1).ours
         for name, (_q, run) in runs.items():
@@ -113,13 +116,22 @@ def plant_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any]]:
 
     rows = []
     base_label = "rotorpy Multirotor.step (RK45, h=0.01 s, Hummingbird)"
-    for name, integ, lag, wrench in VARIANTS:
+    for name, integ, _lag, wrench in VARIANTS:
         q = runs[name][0]
         a = ours[name]
         what = f"Quadrotor.{'step_wrench' if wrench else 'step'}, {integ}, motor lag {q.motor_time_constant * 1e3:g} ms"
         target = "ratio >= 50" if integ == "paper" and not wrench else None
-        row = Row(f"plant.step.{name}", median(a), "steps/s", baseline=base_label, target=target,
-                  spread=spread(a), repeats=len(a), section=1, note=what)
+        row = Row(
+            f"plant.step.{name}",
+            median(a),
+            "steps/s",
+            baseline=base_label,
+            target=target,
+            spread=spread(a),
+            repeats=len(a),
+            section=1,
+            note=what,
+        )
         if rp is not None:
             ratios = [x / y for x, y in zip(a, base)]
             row.baseline_value = median(base)
@@ -145,11 +157,11 @@ def plant_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any]]:
 
 def batch_rows(quick: bool, repeats: int) -> list[Row]:
     """Figure 2: vehicle-steps per second of BatchQuadrotor against the scalar plant."""
+    from geopid.lab import offline as ol
+    from geopid.scenario import load_scenario
     from mixer.airframe import default_airframe
     from sim_bridge.plant import Quadrotor
     from sim_bridge.plant.batch import BatchQuadrotor
-    from geopid.lab import offline as ol
-    from geopid.scenario import load_scenario
 
     sc = load_scenario("paper-helix")
     dist = ol.make_disturbance(sc)
@@ -188,10 +200,19 @@ def batch_rows(quick: bool, repeats: int) -> list[Row]:
         vs = [x * n_veh for x in p.ours]
         ratios = [x * n_veh / y for x, y in zip(p.ours, p.base)]
         target = "value >= 3e6" if n_veh == 10000 else None
-        row = Row(f"batch.n{n_veh}", median(vs), "vehicle-steps/s",
-                  baseline="Quadrotor.step, one vehicle (scalar plant)", baseline_value=median(p.base),
-                  ratio=median(ratios), target=target, spread=spread(vs), repeats=repeats, section=2,
-                  note=f"BatchQuadrotor.step, N = {n_veh}, paper, lag 20 ms; {1e6 / median(p.ours):.0f} us per batch step")
+        row = Row(
+            f"batch.n{n_veh}",
+            median(vs),
+            "vehicle-steps/s",
+            baseline="Quadrotor.step, one vehicle (scalar plant)",
+            baseline_value=median(p.base),
+            ratio=median(ratios),
+            target=target,
+            spread=spread(vs),
+            repeats=repeats,
+            section=2,
+            note=f"BatchQuadrotor.step, N = {n_veh}, paper, lag 20 ms; {1e6 / median(p.ours):.0f} us per batch step",
+        )
         if target:
             row.met = row.value >= 3e6
         rows.append(row)

@@ -42,8 +42,8 @@ def flat_helix(t: float) -> dict[str, Any]:
         "x": np.array((c, s, 2.0 + 0.2 * t)),
         "x_dot": np.array((-W * s, W * c, 0.2)),
         "x_ddot": np.array((-W * W * c, -W * W * s, 0.0)),
-        "x_dddot": np.array((W ** 3 * s, -W ** 3 * c, 0.0)),
-        "x_ddddot": np.array((W ** 4 * c, W ** 4 * s, 0.0)),
+        "x_dddot": np.array((W**3 * s, -(W**3) * c, 0.0)),
+        "x_ddddot": np.array((W**4 * c, W**4 * s, 0.0)),
         "yaw": math.atan2(math.sin(W * t + math.pi / 2), math.cos(W * t + math.pi / 2)),
         "yaw_dot": W,
     }

@@ -96,7 +96,7 @@ class Sampler:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def start(self) -> "Sampler":
+    def start(self) -> Sampler:
         self._thread.start()
         return self
 
@@ -179,10 +179,18 @@ class PairResult:
 class Pair:
     """One vehicle and one companion (started by :meth:`start`, reaped by :meth:`finish`)."""
 
-    def __init__(self, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
-                 companion_set: tuple[str, ...] = (), timeout: float = 600.0,
-                 companion_args: tuple[str, ...] = (), vehicle_env: dict[str, str] | None = None,
-                 companion_env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        workdir: Path,
+        lockstep: bool,
+        duration: float | None,
+        rerun: bool = False,
+        companion_set: tuple[str, ...] = (),
+        timeout: float = 600.0,
+        companion_args: tuple[str, ...] = (),
+        vehicle_env: dict[str, str] | None = None,
+        companion_env: dict[str, str] | None = None,
+    ) -> None:
         self.workdir = workdir
         self.vehicle_env = vehicle_env
         self.companion_env = companion_env
@@ -200,16 +208,31 @@ class Pair:
         self._t0 = 0.0
         self._log: Any = None
 
-    def start(self) -> "Pair":
+    def start(self) -> Pair:
         from companion.sitl import VehicleProcess
 
         tag = f"{self.instance}"
-        self.vehicle = VehicleProcess(self.instance, lockstep=self.lockstep, extra_args=list(VEHICLE_ARGS),
-                                      log_path=self.workdir / f"sim-bridge-{tag}.log", env=self.vehicle_env)
+        self.vehicle = VehicleProcess(
+            self.instance,
+            lockstep=self.lockstep,
+            extra_args=list(VEHICLE_ARGS),
+            log_path=self.workdir / f"sim-bridge-{tag}.log",
+            env=self.vehicle_env,
+        )
         self.vehicle.start()
         self.vehicle.wait_ready(20.0)
-        cmd = _bin("companion") + ["fly", "--mode", "motors", "--url", f"udpin://127.0.0.1:{14540 + self.instance}",
-                                   "--rate", f"{RATE_HZ:g}", "--report", str(self.report_path), "--quiet"]
+        cmd = _bin("companion") + [
+            "fly",
+            "--mode",
+            "motors",
+            "--url",
+            f"udpin://127.0.0.1:{14540 + self.instance}",
+            "--rate",
+            f"{RATE_HZ:g}",
+            "--report",
+            str(self.report_path),
+            "--quiet",
+        ]
         if self.lockstep:
             cmd.append("--lockstep")
         if self.duration is not None:
@@ -221,8 +244,9 @@ class Pair:
         self._log = open(self.workdir / f"companion-{tag}.log", "wb")
         self._t0 = time.monotonic()
         env = None if self.companion_env is None else {**os.environ, **self.companion_env}
-        self.companion = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT,
-                                          env=env)
+        self.companion = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, env=env
+        )
         self.sampler = Sampler({"companion": self.companion.pid, "vehicle": self.vehicle.proc.pid}).start()
         return self
 
@@ -264,11 +288,18 @@ PORT_CLASH = "already in use"
 PORT_RETRIES = 3
 
 
-def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool = False,
-              companion_set: tuple[str, ...] = (), timeout: float = 600.0,
-              companion_args: tuple[str, ...] = (),
-              vehicle_env: dict[str, str] | None = None,
-              companion_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
+def fly_pairs(
+    n: int,
+    workdir: Path,
+    lockstep: bool,
+    duration: float | None,
+    rerun: bool = False,
+    companion_set: tuple[str, ...] = (),
+    timeout: float = 600.0,
+    companion_args: tuple[str, ...] = (),
+    vehicle_env: dict[str, str] | None = None,
+    companion_env: dict[str, str] | None = None,
+) -> tuple[list[PairResult], float]:
     """``n`` pairs at once; results and the wall time from the first start to the last exit.
 
     PX4's port plan overlaps for instances 40 apart (``14540+i == 14580+(i-40)``),
@@ -277,25 +308,37 @@ def fly_pairs(n: int, workdir: Path, lockstep: bool, duration: float | None, rer
     :data:`PORT_RETRIES` times).
     """
     for attempt in range(PORT_RETRIES + 1):
-        results, wall = _fly_pairs_once(n, workdir, lockstep, duration, rerun, companion_set, timeout, companion_args,
-                                        vehicle_env, companion_env)
+        results, wall = _fly_pairs_once(
+            n, workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env, companion_env
+        )
         if attempt == PORT_RETRIES or not any(PORT_CLASH in r.error for r in results):
             return results, wall
-        log(f"    port clash with another process ({[r.error for r in results if PORT_CLASH in r.error][0][-90:]}); "
-            "retrying on other instances")
+        log(
+            f"    port clash with another process ({[r.error for r in results if PORT_CLASH in r.error][0][-90:]}); "
+            "retrying on other instances"
+        )
     raise AssertionError("unreachable")
 
 
-def _fly_pairs_once(n: int, workdir: Path, lockstep: bool, duration: float | None, rerun: bool,
-                    companion_set: tuple[str, ...], timeout: float, companion_args: tuple[str, ...],
-                    vehicle_env: dict[str, str] | None = None,
-                    companion_env: dict[str, str] | None = None) -> tuple[list[PairResult], float]:
+def _fly_pairs_once(
+    n: int,
+    workdir: Path,
+    lockstep: bool,
+    duration: float | None,
+    rerun: bool,
+    companion_set: tuple[str, ...],
+    timeout: float,
+    companion_args: tuple[str, ...],
+    vehicle_env: dict[str, str] | None = None,
+    companion_env: dict[str, str] | None = None,
+) -> tuple[list[PairResult], float]:
     pairs: list[Pair] = []
     t0 = time.monotonic()
     try:
         for _ in range(n):
-            pair = Pair(workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env,
-                        companion_env)
+            pair = Pair(
+                workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env, companion_env
+            )
             pairs.append(pair)
             pair.start()
         results = [p.finish() for p in pairs]
@@ -393,9 +436,16 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
 
     mission = 3.0 if quick else 30.0
     pp = udp_pingpong(2000 if quick else 20000, 3)
-    pp_row = Row("sitl.udp_pingpong", median(pp), "round trips/s", section=4, spread=spread(pp), repeats=len(pp),
-                 note="one 70-byte UDP datagram there and back between two bare Python processes on loopback: "
-                      "the floor of any lockstep exchange on this machine")
+    pp_row = Row(
+        "sitl.udp_pingpong",
+        median(pp),
+        "round trips/s",
+        section=4,
+        spread=spread(pp),
+        repeats=len(pp),
+        note="one 70-byte UDP datagram there and back between two bare Python processes on loopback: "
+        "the floor of any lockstep exchange on this machine",
+    )
     (res,), _wall = fly_pairs(1, workdir, lockstep=True, duration=mission)
     if not res.ok:
         return [pp_row] + [r for r in _skipped(4, f"lockstep flight failed: {res.error}") if r.name != pp_row.name]
@@ -410,24 +460,71 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
         who: 1e3 * (s.cpu[-1] - s.cpu[0]) / ticks if ticks and len(s.t) > 1 else math.nan
         for who, s in (("companion", cpu_c), ("vehicle", cpu_v))
     }
-    note = (f"{t.get('ticks')} ticks = {res.sim_s:.1f} s simulated (mission {mission:g} s + take-off/settle/land) "
-            f"in {t.get('wall_s', math.nan):.1f} s of loop wall time")
+    note = (
+        f"{t.get('ticks')} ticks = {res.sim_s:.1f} s simulated (mission {mission:g} s + take-off/settle/land) "
+        f"in {t.get('wall_s', math.nan):.1f} s of loop wall time"
+    )
     return [
-        Row("sitl.lockstep.rtf", rtf, "x real time", baseline="real time (1x)", baseline_value=1.0, ratio=rtf,
-            target="value >= 10", met=rtf >= 10.0, section=4, note=note, repeats=1),
-        Row("sitl.lockstep.wall_30s", 30.0 / rtf, "s", baseline="30 s of flight in real time", baseline_value=30.0,
-            ratio=(30.0 / rtf) / 30.0, target="value <= 3", met=30.0 / rtf <= 3.0, section=4, repeats=1,
-            note="wall time for 30 s of simulated flight at the measured real-time factor"),
-        Row("sitl.lockstep.command_wall", res.wall_s, "s", section=4, repeats=1,
-            note=f"whole companion command, start to exit (connect, {res.sim_s:.1f} s simulated, summary)"),
-        Row("sitl.lockstep.ticks_per_s", t.get("wall_ticks_per_s"), "ticks/s", section=4, repeats=1,
+        Row(
+            "sitl.lockstep.rtf",
+            rtf,
+            "x real time",
+            baseline="real time (1x)",
+            baseline_value=1.0,
+            ratio=rtf,
+            target="value >= 10",
+            met=rtf >= 10.0,
+            section=4,
+            note=note,
+            repeats=1,
+        ),
+        Row(
+            "sitl.lockstep.wall_30s",
+            30.0 / rtf,
+            "s",
+            baseline="30 s of flight in real time",
+            baseline_value=30.0,
+            ratio=(30.0 / rtf) / 30.0,
+            target="value <= 3",
+            met=30.0 / rtf <= 3.0,
+            section=4,
+            repeats=1,
+            note="wall time for 30 s of simulated flight at the measured real-time factor",
+        ),
+        Row(
+            "sitl.lockstep.command_wall",
+            res.wall_s,
+            "s",
+            section=4,
+            repeats=1,
+            note=f"whole companion command, start to exit (connect, {res.sim_s:.1f} s simulated, summary)",
+        ),
+        Row(
+            "sitl.lockstep.ticks_per_s",
+            t.get("wall_ticks_per_s"),
+            "ticks/s",
+            section=4,
+            repeats=1,
             note=f"control ticks per wall second; companion step p50 {t.get('step_p50_ms', math.nan):.3f} ms, "
-                 f"p99 {t.get('step_p99_ms', math.nan):.3f} ms; CPU companion "
-                 f"{res.samples['companion'].cpu_percent():.0f} %, vehicle {res.samples['vehicle'].cpu_percent():.0f} %"),
-        Row("sitl.lockstep.cpu_per_tick_companion", per_tick["companion"], "ms", section=4, repeats=1,
-            note="companion CPU time (psutil, whole process life incl. start-up) per control tick"),
-        Row("sitl.lockstep.cpu_per_tick_vehicle", per_tick["vehicle"], "ms", section=4, repeats=1,
-            note="vehicle CPU time (psutil, from the companion's start) per control tick"),
+            f"p99 {t.get('step_p99_ms', math.nan):.3f} ms; CPU companion "
+            f"{res.samples['companion'].cpu_percent():.0f} %, vehicle {res.samples['vehicle'].cpu_percent():.0f} %",
+        ),
+        Row(
+            "sitl.lockstep.cpu_per_tick_companion",
+            per_tick["companion"],
+            "ms",
+            section=4,
+            repeats=1,
+            note="companion CPU time (psutil, whole process life incl. start-up) per control tick",
+        ),
+        Row(
+            "sitl.lockstep.cpu_per_tick_vehicle",
+            per_tick["vehicle"],
+            "ms",
+            section=4,
+            repeats=1,
+            note="vehicle CPU time (psutil, from the companion's start) per control tick",
+        ),
         pp_row,
         vs_row,
         vs_companion_row,
@@ -448,10 +545,19 @@ def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResu
     from geopid.lab.bench.core import median, spread
 
     if side == "vehicle":
-        name, baseline, package, option = "sitl.lockstep.rtf_vs_baseline", VEHICLE_BASELINE, "sim_bridge", "--vehicle-baseline"
+        name, baseline, package, option = (
+            "sitl.lockstep.rtf_vs_baseline",
+            VEHICLE_BASELINE,
+            "sim_bridge",
+            "--vehicle-baseline",
+        )
     else:
-        name, baseline, package, option = ("sitl.lockstep.rtf_vs_companion_baseline", COMPANION_BASELINE, "companion",
-                                           "--companion-baseline")  # fmt: skip
+        name, baseline, package, option = (
+            "sitl.lockstep.rtf_vs_companion_baseline",
+            COMPANION_BASELINE,
+            "companion",
+            "--companion-baseline",
+        )
     unit = "ratio"
     if baseline is None:
         return skipped_row(name, unit, f"no {option} DIR given", 4)
@@ -461,32 +567,54 @@ def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResu
     ours: list[PairResult] = [first]
     base: list[PairResult] = []
     for k in range(BASELINE_PAIRS_QUICK if quick else BASELINE_PAIRS_FULL):
-        for which in (("ours", "base") if k % 2 == 0 else ("base", "ours")):  # ours[0] is `first`
+        for which in ("ours", "base") if k % 2 == 0 else ("base", "ours"):  # ours[0] is `first`
             if which == "ours" and len(ours) > k:
                 continue
             b_env = env if which == "base" else None
-            (r,), _w = fly_pairs(1, workdir, lockstep=True, duration=mission,
-                                 vehicle_env=b_env if side == "vehicle" else None,
-                                 companion_env=b_env if side == "companion" else None)  # fmt: skip
+            (r,), _w = fly_pairs(
+                1,
+                workdir,
+                lockstep=True,
+                duration=mission,
+                vehicle_env=b_env if side == "vehicle" else None,
+                companion_env=b_env if side == "companion" else None,
+            )
             if not r.ok:
                 return skipped_row(name, unit, f"{which} lockstep flight failed: {r.error}", 4)
             (base if which == "base" else ours).append(r)
     ratios = [o.rtf / b.rtf for o, b in zip(ours, base)]
-    cpu = {who: ([_cpu_per_tick_ms(r, who) for r in ours], [_cpu_per_tick_ms(r, who) for r in base])
-           for who in ("companion", "vehicle")}
+    cpu = {
+        who: ([_cpu_per_tick_ms(r, who) for r in ours], [_cpu_per_tick_ms(r, who) for r in base])
+        for who in ("companion", "vehicle")
+    }
     c_o, c_b = cpu[side]
     o_o, o_b = cpu["vehicle" if side == "companion" else "companion"]
     other = "vehicle" if side == "companion" else "companion"
-    return Row(name, median(ratios), unit, baseline=f"{side} from {baseline}",
-               baseline_value=median([b.rtf for b in base]), ratio=median(ratios), section=4, spread=spread(ratios),
-               repeats=len(ratios),
-               note=(f"real-time factor of this {side} / the baseline's, {len(ratios)} pairs flown in turn: ours "
-                     f"{', '.join(f'{r.rtf:.2f}' for r in ours)} x, baseline {', '.join(f'{r.rtf:.2f}' for r in base)} x; "
-                     f"{side} CPU per tick ours {median(c_o):.3f} ms, baseline {median(c_b):.3f} ms; "
-                     f"{other} CPU per tick with ours {median(o_o):.3f} ms, with the baseline {median(o_b):.3f} ms"),
-               extra={"rtf_ours": [r.rtf for r in ours], "rtf_baseline": [r.rtf for r in base],
-                      f"{side}_cpu_ms_per_tick_ours": c_o, f"{side}_cpu_ms_per_tick_baseline": c_b,
-                      f"{other}_cpu_ms_per_tick_ours": o_o, f"{other}_cpu_ms_per_tick_baseline": o_b})
+    return Row(
+        name,
+        median(ratios),
+        unit,
+        baseline=f"{side} from {baseline}",
+        baseline_value=median([b.rtf for b in base]),
+        ratio=median(ratios),
+        section=4,
+        spread=spread(ratios),
+        repeats=len(ratios),
+        note=(
+            f"real-time factor of this {side} / the baseline's, {len(ratios)} pairs flown in turn: ours "
+            f"{', '.join(f'{r.rtf:.2f}' for r in ours)} x, baseline {', '.join(f'{r.rtf:.2f}' for r in base)} x; "
+            f"{side} CPU per tick ours {median(c_o):.3f} ms, baseline {median(c_b):.3f} ms; "
+            f"{other} CPU per tick with ours {median(o_o):.3f} ms, with the baseline {median(o_b):.3f} ms"
+        ),
+        extra={
+            "rtf_ours": [r.rtf for r in ours],
+            "rtf_baseline": [r.rtf for r in base],
+            f"{side}_cpu_ms_per_tick_ours": c_o,
+            f"{side}_cpu_ms_per_tick_baseline": c_b,
+            f"{other}_cpu_ms_per_tick_ours": o_o,
+            f"{other}_cpu_ms_per_tick_baseline": o_b,
+        },
+    )
 
 
 _BARE_LOOP = r"""
@@ -525,8 +653,12 @@ def bare_loop(duration: float, work_s: float = 3.5e-4) -> dict[str, float]:
     """The companion's real-time schedule (``companion.loop.run_realtime``: sleep, then spin the last
     0.2 ms) with ``work_s`` of busy work per tick and nothing else: no I/O, no threads. What this
     machine gives any 250 Hz Python loop right now."""
-    r = subprocess.run([sys.executable, "-c", _BARE_LOOP, f"{duration:g}", f"{work_s:g}"], capture_output=True,
-                       text=True, timeout=duration + 60)
+    r = subprocess.run(
+        [sys.executable, "-c", _BARE_LOOP, f"{duration:g}", f"{work_s:g}"],
+        capture_output=True,
+        text=True,
+        timeout=duration + 60,
+    )
     d = json.loads(r.stdout)
     d["missed_frac"] = 100.0 * d["missed"] / d["ticks"]
     return d
@@ -545,19 +677,26 @@ def realtime_rows(quick: bool, workdir: Path) -> list[Row]:
     bare: dict[str, dict[str, float]] = {}
     for mode in ("off", "on"):
         bare[mode] = bare_loop(min(mission, 20.0))
-        log(f"    bare 250 Hz loop before the rerun-{mode} flight: missed {bare[mode]['missed_frac']:.3g} %, "
-            f"lateness p99 {bare[mode]['p99_ms']:.3g} ms")
-        (res,), _w = fly_pairs(1, workdir, lockstep=False, duration=mission, rerun=(mode == "on"),
-                               companion_args=RT_COMPANION_ARGS)
+        log(
+            f"    bare 250 Hz loop before the rerun-{mode} flight: missed {bare[mode]['missed_frac']:.3g} %, "
+            f"lateness p99 {bare[mode]['p99_ms']:.3g} ms"
+        )
+        (res,), _w = fly_pairs(
+            1, workdir, lockstep=False, duration=mission, rerun=(mode == "on"), companion_args=RT_COMPANION_ARGS
+        )
         retried = ""
         if not res.ok:  # a shared machine can stall a real-time flight; one more try
             retried = f" (retried once after: {res.error})"
             log(f"    real-time flight, rerun {mode}, failed: {res.error}; retrying once")
-            (res,), _w = fly_pairs(1, workdir, lockstep=False, duration=mission, rerun=(mode == "on"),
-                                   companion_args=RT_COMPANION_ARGS)
+            (res,), _w = fly_pairs(
+                1, workdir, lockstep=False, duration=mission, rerun=(mode == "on"), companion_args=RT_COMPANION_ARGS
+            )
         if not res.has_timing:
-            rows += [skipped_row(n, u, f"real-time flight (rerun {mode}) failed: {res.error}", 5)
-                     for n, u in expected_names(5) if n.startswith(f"rt.{mode}.")]
+            rows += [
+                skipped_row(n, u, f"real-time flight (rerun {mode}) failed: {res.error}", 5)
+                for n, u in expected_names(5)
+                if n.startswith(f"rt.{mode}.")
+            ]
             continue
         if not res.ok:
             flown = res.report.get("mission_flown_s")
@@ -569,42 +708,97 @@ def realtime_rows(quick: bool, workdir: Path) -> list[Row]:
         frac = res.missed_frac
         rows += [
             Row(f"rt.{mode}.jitter_p50", t.get("jitter_p50_ms"), "ms", section=5, note=label, repeats=1),
-            Row(f"rt.{mode}.jitter_p99", t.get("jitter_p99_ms"), "ms", section=5, note=label, repeats=1,
-                baseline=BARE_LABEL, baseline_value=bare[mode]["p99_ms"],
+            Row(
+                f"rt.{mode}.jitter_p99",
+                t.get("jitter_p99_ms"),
+                "ms",
+                section=5,
+                note=label,
+                repeats=1,
+                baseline=BARE_LABEL,
+                baseline_value=bare[mode]["p99_ms"],
                 ratio=_ratio(t.get("jitter_p99_ms"), bare[mode]["p99_ms"]),
                 target="value < 1 ms" if on else None,
-                met=(float(t.get("jitter_p99_ms", math.inf)) < 1.0) if on else None),
+                met=(float(t.get("jitter_p99_ms", math.inf)) < 1.0) if on else None,
+            ),
             Row(f"rt.{mode}.jitter_max", t.get("jitter_max_ms"), "ms", section=5, note=label, repeats=1),
             Row(f"rt.{mode}.missed", res.report.get("missed_deadlines"), "ticks", section=5, note=label, repeats=1),
-            Row(f"rt.{mode}.missed_frac", frac, "%", section=5, note=label, repeats=1,
-                baseline=BARE_LABEL, baseline_value=bare[mode]["missed_frac"],
+            Row(
+                f"rt.{mode}.missed_frac",
+                frac,
+                "%",
+                section=5,
+                note=label,
+                repeats=1,
+                baseline=BARE_LABEL,
+                baseline_value=bare[mode]["missed_frac"],
                 ratio=_ratio(frac, bare[mode]["missed_frac"]),
-                target="value < 0.1 %" if on else None, met=(frac < 0.1) if on else None),
+                target="value < 0.1 %" if on else None,
+                met=(frac < 0.1) if on else None,
+            ),
             Row(f"rt.{mode}.loop_hz", t.get("loop_hz"), "Hz", section=5, note=label, repeats=1),
-            Row(f"rt.{mode}.step_p50", t.get("step_p50_ms"), "ms", section=5, repeats=1,
-                note=f"{label}; time in one tick (p99 {t.get('step_p99_ms', math.nan):.3f} ms)"),
-            Row(f"rt.{mode}.cpu_companion", res.samples["companion"].cpu_percent(), "%", section=5, repeats=1,
-                note="of one core, psutil, whole run"),
-            Row(f"rt.{mode}.cpu_vehicle", res.samples["vehicle"].cpu_percent(), "%", section=5, repeats=1,
-                note="of one core, psutil, whole run"),
+            Row(
+                f"rt.{mode}.step_p50",
+                t.get("step_p50_ms"),
+                "ms",
+                section=5,
+                repeats=1,
+                note=f"{label}; time in one tick (p99 {t.get('step_p99_ms', math.nan):.3f} ms)",
+            ),
+            Row(
+                f"rt.{mode}.cpu_companion",
+                res.samples["companion"].cpu_percent(),
+                "%",
+                section=5,
+                repeats=1,
+                note="of one core, psutil, whole run",
+            ),
+            Row(
+                f"rt.{mode}.cpu_vehicle",
+                res.samples["vehicle"].cpu_percent(),
+                "%",
+                section=5,
+                repeats=1,
+                note="of one core, psutil, whole run",
+            ),
         ]
     for key, unit_key in (("step_p50", "step_p50_ms"), ("jitter_p99", "jitter_p99_ms")):
         name = f"rt.rerun_ratio.{key}"
         if "on" in got and "off" in got:
             a, b = got["on"].timing.get(unit_key), got["off"].timing.get(unit_key)
             ratio = a / b if a is not None and b else math.nan
-            rows.append(Row(name, ratio, "on/off", baseline=f"rerun off ({unit_key})", baseline_value=b, ratio=ratio,
-                            target="ratio <= 1.10", met=bool(ratio <= 1.10), section=5, repeats=1,
-                            note=f"rerun on {a:.3g} / off {b:.3g} ms"))
+            rows.append(
+                Row(
+                    name,
+                    ratio,
+                    "on/off",
+                    baseline=f"rerun off ({unit_key})",
+                    baseline_value=b,
+                    ratio=ratio,
+                    target="ratio <= 1.10",
+                    met=bool(ratio <= 1.10),
+                    section=5,
+                    repeats=1,
+                    note=f"rerun on {a:.3g} / off {b:.3g} ms",
+                )
+            )
         else:
             rows.append(skipped_row(name, "on/off", "needs both real-time flights", 5))
     from geopid.lab.bench.core import median, spread
 
     for key, unit in (("p99_ms", "ms"), ("missed_frac", "%")):
         vals = [b[key] for b in bare.values()]
-        rows.append(Row(f"rt.bare.{'jitter_p99' if key == 'p99_ms' else 'missed_frac'}", median(vals), unit,
-                        section=5, spread=spread(vals), repeats=len(vals),
-                        note=f"{BARE_LABEL}, {min(mission, 20.0):g} s, run just before each flight"))
+        rows.append(
+            Row(
+                f"rt.bare.{'jitter_p99' if key == 'p99_ms' else 'missed_frac'}",
+                median(vals),
+                unit,
+                section=5,
+                spread=spread(vals),
+                repeats=len(vals),
+                note=f"{BARE_LABEL}, {min(mission, 20.0):g} s, run just before each flight",
+            )
+        )
     return rows
 
 
@@ -634,8 +828,9 @@ def _growth(s: Samples, t_start: float, t_end: float, frac0: float) -> tuple[flo
 def memory_rows(quick: bool, workdir: Path) -> list[Row]:
     """Figure 6: RSS of both processes over a long lockstep flight (``--set duration=600``; quick: 20 s)."""
     duration = 20.0 if quick else 600.0
-    (res,), _w = fly_pairs(1, workdir, lockstep=True, duration=None, companion_set=(f"duration={duration:g}",),
-                           timeout=3600.0)
+    (res,), _w = fly_pairs(
+        1, workdir, lockstep=True, duration=None, companion_set=(f"duration={duration:g}",), timeout=3600.0
+    )
     if not res.has_timing:
         return _skipped(6, f"long lockstep flight failed: {res.error}")
     failed = "" if res.ok else f"; the flight ended with an error after the mission ({res.error})"
@@ -650,16 +845,35 @@ def memory_rows(quick: bool, workdir: Path) -> list[Row]:
             rows.append(skipped_row(f"mem.{who}.rss", "MB", "no samples", 6))
             continue
         base, peak, growth = _growth(s, s.t[0], s.t[-1], frac0)
-        rows.append(Row(f"mem.{who}.growth", growth, "%", baseline=f"RSS after the first {first:g} s simulated",
-                        baseline_value=base / 2**20, ratio=peak / base, target="value < 5 %", met=growth < 5.0,
-                        section=6, repeats=1,
-                        note=f"{len(s.t)} samples over {s.t[-1] - s.t[0]:.0f} s wall, {sim:.0f} s simulated; "
-                             f"RSS {base / 2**20:.1f} MB at {first:g} s simulated, max after {peak / 2**20:.1f} MB{failed}"))
+        rows.append(
+            Row(
+                f"mem.{who}.growth",
+                growth,
+                "%",
+                baseline=f"RSS after the first {first:g} s simulated",
+                baseline_value=base / 2**20,
+                ratio=peak / base,
+                target="value < 5 %",
+                met=growth < 5.0,
+                section=6,
+                repeats=1,
+                note=f"{len(s.t)} samples over {s.t[-1] - s.t[0]:.0f} s wall, {sim:.0f} s simulated; "
+                f"RSS {base / 2**20:.1f} MB at {first:g} s simulated, max after {peak / 2**20:.1f} MB{failed}",
+            )
+        )
         step = max(1, len(s.t) // 24)
         series = [[round(t - s.t[0], 1), round(r / 2**20, 1)] for t, r in zip(s.t[::step], s.rss[::step])]
-        rows.append(Row(f"mem.{who}.rss", s.rss[-1] / 2**20, "MB", section=6, repeats=1,
-                        note=f"last sample; first {s.rss[0] / 2**20:.1f} MB, max {max(s.rss) / 2**20:.1f} MB",
-                        extra={"rss_mb_series": series}))
+        rows.append(
+            Row(
+                f"mem.{who}.rss",
+                s.rss[-1] / 2**20,
+                "MB",
+                section=6,
+                repeats=1,
+                note=f"last sample; first {s.rss[0] / 2**20:.1f} MB, max {max(s.rss) / 2**20:.1f} MB",
+                extra={"rss_mb_series": series},
+            )
+        )
     return rows
 
 
@@ -677,17 +891,30 @@ def scale_rows(quick: bool, workdir: Path) -> list[Row]:
         p99 = [float(r.timing.get("jitter_p99_ms", math.inf)) if r.has_timing else math.inf for r in results]
         fails = [r.error for r in results if not r.ok]
         cpu = sum(r.samples["companion"].cpu_percent() + r.samples["vehicle"].cpu_percent() for r in results)
-        detail.append(f"k={k}: worst missed {max(fracs):.3g} %, worst jitter p99 {max(p99):.3g} ms, "
-                      f"total CPU {cpu:.0f} %" + (f", {len(fails)} flight(s) failed: {fails[0]}" if fails else ""))
+        detail.append(
+            f"k={k}: worst missed {max(fracs):.3g} %, worst jitter p99 {max(p99):.3g} ms, "
+            f"total CPU {cpu:.0f} %" + (f", {len(fails)} flight(s) failed: {fails[0]}" if fails else "")
+        )
         log(f"    real time, {detail[-1]}")
         if max(fracs) < 0.1 and not fails:
             best = k
         else:
             break
     capped = best == k_max
-    rows.append(Row("scale.realtime.max_pairs", best, "pairs", section=7, repeats=1,
-                    note=("; ".join(detail) + (f" (stopped at the cap k={k_max})" if capped else "")
-                          + f"; {mission:g} s missions, criterion: every pair under 0.1 % missed deadlines")))
+    rows.append(
+        Row(
+            "scale.realtime.max_pairs",
+            best,
+            "pairs",
+            section=7,
+            repeats=1,
+            note=(
+                "; ".join(detail)
+                + (f" (stopped at the cap k={k_max})" if capped else "")
+                + f"; {mission:g} s missions, criterion: every pair under 0.1 % missed deadlines"
+            ),
+        )
+    )
     # -- lockstep: k pairs at once, total simulated seconds per wall second
     mission = 2.0 if quick else 10.0
     base = math.nan
@@ -695,13 +922,25 @@ def scale_rows(quick: bool, workdir: Path) -> list[Row]:
         results, wall = fly_pairs(k, workdir, lockstep=True, duration=mission)
         bad = [r.error for r in results if not r.ok]
         if bad:
-            rows.append(skipped_row(f"scale.lockstep.k{k}", "sim-s/wall-s", f"lockstep with {k} pairs failed: {bad[0]}", 7))
+            rows.append(
+                skipped_row(f"scale.lockstep.k{k}", "sim-s/wall-s", f"lockstep with {k} pairs failed: {bad[0]}", 7)
+            )
             continue
         total = sum(r.rtf for r in results)
         per = [r.rtf for r in results]
         if k == 1:
             base = total
-        rows.append(Row(f"scale.lockstep.k{k}", total, "sim-s/wall-s", baseline="one pair alone", baseline_value=base,
-                        ratio=total / base if base == base else None, section=7, repeats=1,
-                        note=f"{k} pairs at once; per pair {', '.join(f'{x:.2f}' for x in per)} x real time"))
+        rows.append(
+            Row(
+                f"scale.lockstep.k{k}",
+                total,
+                "sim-s/wall-s",
+                baseline="one pair alone",
+                baseline_value=base,
+                ratio=total / base if base == base else None,
+                section=7,
+                repeats=1,
+                note=f"{k} pairs at once; per pair {', '.join(f'{x:.2f}' for x in per)} x real time",
+            )
+        )
     return rows

@@ -28,7 +28,7 @@ frame); torque (N, 3) N m; ``F_I`` (N, 3) rad/s.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,7 +42,9 @@ def _per_vehicle(x: ArrayLike, n: int, width: int | None, name: str) -> Array:
     try:
         a = np.broadcast_to(a, shape).copy()
     except ValueError:
-        raise ValueError(f"{name}: expected a scalar, {shape[1:] or 'one value'} or {shape}, got shape {a.shape}") from None
+        raise ValueError(
+            f"{name}: expected a scalar, {shape[1:] or 'one value'} or {shape}, got shape {a.shape}"
+        ) from None
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name}: non-finite value(s)")
     return a
@@ -70,8 +72,16 @@ class BatchGeometricPID:
             conditions (``k_P > 0``, ``k_I >= 0``, ``k_D > k_I``, ``K`` distinct positive).
     """
 
-    def __init__(self, J: ArrayLike, n: int, K: ArrayLike, k_P: ArrayLike, k_D: ArrayLike, k_I: ArrayLike,
-                 corrected: ArrayLike | bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        J: ArrayLike,
+        n: int,
+        K: ArrayLike,
+        k_P: ArrayLike,
+        k_D: ArrayLike,
+        k_I: ArrayLike,
+        corrected: ArrayLike | bool = True,
+    ) -> None:
         if isinstance(n, bool) or int(n) != n or n < 1:
             raise ValueError(f"n: expected a vehicle count >= 1, got {n!r}")
         self.n = int(n)
@@ -88,7 +98,9 @@ class BatchGeometricPID:
         self.k_I = _per_vehicle(k_I, self.n, None, "k_I")
         self.corrected = np.broadcast_to(np.asarray(corrected, dtype=bool), (self.n,)).copy()
         if np.any(self.k_P <= 0) or np.any(self.k_I < 0) or np.any(self.k_D <= self.k_I):
-            raise ValueError("gains: need k_P > 0, k_I >= 0 and k_D > k_I (paper Theorem 1: k_D = k_I + k_DI, k_DI > 0)")
+            raise ValueError(
+                "gains: need k_P > 0, k_I >= 0 and k_D > k_I (paper Theorem 1: k_D = k_I + k_DI, k_DI > 0)"
+            )
         k = self.K
         if np.any(k <= 0) or np.any(k[:, 0] == k[:, 1]) or np.any(k[:, 1] == k[:, 2]) or np.any(k[:, 0] == k[:, 2]):
             raise ValueError("K: need three distinct positive weights per vehicle (paper Lemma 1)")
@@ -98,14 +110,16 @@ class BatchGeometricPID:
         """``F_I = 0`` for every vehicle (paper (7))."""
         self.F_I = np.zeros((self.n, 3))
 
-    def evaluate(self, R: Array, Omega: Array, R_d: Array, Omega_d: Array, dOmega_d: Array,
-                 F_I: Array) -> tuple[Array, Array, Array, Array]:  # fmt: skip
+    def evaluate(
+        self, R: Array, Omega: Array, R_d: Array, Omega_d: Array, dOmega_d: Array, F_I: Array
+    ) -> tuple[Array, Array, Array, Array]:
         """Pure law: ``(tau (N, 3) N m, dF_I/dt (N, 3) rad/s^2, Q (N, 3, 3), omega (N, 3) rad/s)``."""
         Q = np.einsum("nki,nkj->nij", R_d, R)  # (3) Q = R_d^T R
         k1, k2, k3 = self.K[:, 0], self.K[:, 1], self.K[:, 2]
-        S = np.stack((k3 * Q[:, 2, 1] - k2 * Q[:, 1, 2],
-                      k1 * Q[:, 0, 2] - k3 * Q[:, 2, 0],
-                      k2 * Q[:, 1, 0] - k1 * Q[:, 0, 1]), axis=1)  # (6), as the scalar law  # fmt: skip
+        S = np.stack(
+            (k3 * Q[:, 2, 1] - k2 * Q[:, 1, 2], k1 * Q[:, 0, 2] - k3 * Q[:, 2, 0], k2 * Q[:, 1, 0] - k1 * Q[:, 0, 1]),
+            axis=1,
+        )  # (6), as the scalar law
         v = np.einsum("nji,nj->ni", Q, Omega_d)  # Q^T Omega_d
         p = np.einsum("nji,nj->ni", Q, dOmega_d)  # Q^T dOmega_d
         e = Omega - v  # (4)
@@ -117,8 +131,16 @@ class BatchGeometricPID:
         tau = tau - np.where(self.corrected[:, None], _cross(h, e), 0.0)  # correction -(J Omega) x omega
         return tau, dF, Q, e
 
-    def update(self, R: Array, Omega: Array, R_d: Array, Omega_d: Array, dOmega_d: Array, dt: float,
-               active: Array | None = None) -> Array:  # fmt: skip
+    def update(
+        self,
+        R: Array,
+        Omega: Array,
+        R_d: Array,
+        Omega_d: Array,
+        dOmega_d: Array,
+        dt: float,
+        active: Array | None = None,
+    ) -> Array:
         """Torque (N, 3) N m with ``F_I[k]``, then ``F_I += dt dF_I/dt`` (where ``active``, default all)."""
         if not dt > 0:
             raise ValueError(f"dt: must be > 0 (s), got {dt!r}")
@@ -132,5 +154,8 @@ class BatchGeometricPID:
 
 def stack_references(refs: Sequence[object]) -> tuple[Array, Array, Array]:
     """``(R_d (N, 3, 3), Omega_d (N, 3), dOmega_d (N, 3))`` from N ``AttitudeReference`` values."""
-    return (np.stack([r.R_d for r in refs]), np.stack([r.Omega_d for r in refs]),  # type: ignore[attr-defined]
-            np.stack([r.dOmega_d for r in refs]))  # type: ignore[attr-defined]
+    return (
+        np.stack([r.R_d for r in refs]),
+        np.stack([r.Omega_d for r in refs]),  # type: ignore[attr-defined]
+        np.stack([r.dOmega_d for r in refs]),
+    )  # type: ignore[attr-defined]

@@ -55,8 +55,10 @@ CASES: dict[str, tuple[tuple[str, ...], str]] = {
     "pd_dist": (("control.attitude=geometric_pd", "control.variant=paper"), "geometric PD (k_I = 0), with D"),
     "pid_nodist": (("control.variant=paper", "disturbance.kind=none"), "geometric PID, paper variant, D = 0"),
     "euler_pid_dist": (("control.attitude=euler_pid",), "classic ZYX Euler PID, yaw error wrapped, with D"),
-    "euler_pid_unwrapped_dist": (("control.attitude=euler_pid_unwrapped",),
-                                 "classic ZYX Euler PID, yaw error not wrapped, with D"),  # fmt: skip
+    "euler_pid_unwrapped_dist": (
+        ("control.attitude=euler_pid_unwrapped",),
+        "classic ZYX Euler PID, yaw error not wrapped, with D",
+    ),
     "px4_cascade_dist": (("control.attitude=px4_cascade",), "PX4-style cascade (attitude P, rate PID), with D"),
 }
 
@@ -120,8 +122,9 @@ def fly_case(name: str, extra_overrides: tuple[str, ...] = ()) -> Case:
     return Case(name, ov, desc, res, case_metrics(res, sc.metrics_window))
 
 
-def seam_analysis(result: FlightResult, spike_Nm: float = 10.0, recover_deg: float = 1.0,
-                  horizon: float = 3.0) -> dict[str, Any]:  # fmt: skip
+def seam_analysis(
+    result: FlightResult, spike_Nm: float = 10.0, recover_deg: float = 1.0, horizon: float = 3.0
+) -> dict[str, Any]:
     """What the Euler PID does where ``psi_d`` crosses +-pi (the yaw seam).
 
     For every wrap of the recorded ``yaw_d`` (a jump above pi between samples):
@@ -143,7 +146,7 @@ def seam_analysis(result: FlightResult, spike_Nm: float = 10.0, recover_deg: flo
     wraps = []
     for i in jumps:
         j = min(result.n, i + int(round(horizon / h)))
-        seg_tau, seg_att = tn[i - 1:j], result.att_err_deg[i - 1:j]
+        seg_tau, seg_att = tn[i - 1 : j], result.att_err_deg[i - 1 : j]
         above = np.flatnonzero(seg_att >= recover_deg)
         if above.size == 0:
             rec: float | None = 0.0
@@ -152,10 +155,18 @@ def seam_analysis(result: FlightResult, spike_Nm: float = 10.0, recover_deg: flo
         else:
             rec = None
         yaw_before = math.atan2(result.R[i - 1][1, 0], result.R[i - 1][0, 0])  # ZYX yaw of the vehicle
-        wraps.append({"t": float(result.t[i]), "tau_peak": float(seg_tau.max()), "att_peak_deg": float(seg_att.max()),
-                      "recovery_s": rec, "spike": bool(seg_tau.max() > spike_Nm),
-                      "yaw_d_before": float(result.yaw_d[i - 1]), "yaw_before": yaw_before,
-                      "vehicle_crossed_first": bool(np.sign(yaw_before) != np.sign(result.yaw_d[i - 1]))})  # fmt: skip
+        wraps.append(
+            {
+                "t": float(result.t[i]),
+                "tau_peak": float(seg_tau.max()),
+                "att_peak_deg": float(seg_att.max()),
+                "recovery_s": rec,
+                "spike": bool(seg_tau.max() > spike_Nm),
+                "yaw_d_before": float(result.yaw_d[i - 1]),
+                "yaw_before": yaw_before,
+                "vehicle_crossed_first": bool(np.sign(yaw_before) != np.sign(result.yaw_d[i - 1])),
+            }
+        )
     spikes = [w for w in wraps if w["spike"]]
     recs = [w["recovery_s"] for w in spikes]
     return {

@@ -28,12 +28,17 @@ from __future__ import annotations
 
 import math
 import operator
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 OPS: dict[str, Callable[[Any, Any], bool]] = {
-    "<": operator.lt, ">": operator.gt, "<=": operator.le, ">=": operator.ge, "==": operator.eq,
+    "<": operator.lt,
+    ">": operator.gt,
+    "<=": operator.le,
+    ">=": operator.ge,
+    "==": operator.eq,
     "in": lambda v, t: t[0] <= v <= t[1],
-}  # fmt: skip
+}
 
 HOLDS, FAILS = "holds", "does not hold"
 
@@ -53,11 +58,22 @@ def _rule(op: str, thr: Any) -> str:
     return f"{op} {thr:g}"
 
 
-def _claim(cid: str, topic: str, source: str, claim: str, measure: str, value: Any, op: str, thr: Any,
-           paper: bool = True) -> dict[str, Any]:  # fmt: skip
-    return {"id": cid, "topic": topic, "source": source, "claim": claim, "measure": measure, "value": value,
-            "op": op, "threshold": list(thr) if isinstance(thr, tuple) else thr, "rule": _rule(op, thr),
-            "verdict": verdict(value, op, thr), "paper_claim": paper}  # fmt: skip
+def _claim(
+    cid: str, topic: str, source: str, claim: str, measure: str, value: Any, op: str, thr: Any, paper: bool = True
+) -> dict[str, Any]:
+    return {
+        "id": cid,
+        "topic": topic,
+        "source": source,
+        "claim": claim,
+        "measure": measure,
+        "value": value,
+        "op": op,
+        "threshold": list(thr) if isinstance(thr, tuple) else thr,
+        "rule": _rule(op, thr),
+        "verdict": verdict(value, op, thr),
+        "paper_claim": paper,
+    }
 
 
 def evaluate_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
@@ -69,53 +85,194 @@ def evaluate_claims(m: dict[str, Any]) -> list[dict[str, Any]]:
     integ = m["integrators"]
     spin = m["spin"]["by_step"]
     out = [
-        _claim("C1", "PID vs PD", "Figs. 7, 10, 12; sec. 5.3", "the PID tracks the attitude significantly better than the PD under D",
-               "att_rms_deg(pid_dist) / att_rms_deg(pd_dist)", _div(pid["att_rms_deg"], pd["att_rms_deg"]), "<", 0.5),
-        _claim("C2", "PID vs PD", "Figs. 7, 10", "the PD's omega oscillates with noticeable amplitude, the PID's converges",
-               "omega_rms(pid_dist) / omega_rms(pd_dist)", _div(pid["omega_rms"], pd["omega_rms"]), "<", 0.5),
-        _claim("C3", "PID vs PD", "sec. 5.3 (summary)", "the PID tracks the same trajectory better",
-               "pos_rms_m(pid_dist) / pos_rms_m(pd_dist)", _div(pid["pos_rms_m"], pd["pos_rms_m"]), "<", 0.5),
-        _claim("C4", "PID vs PD", "Figs. 9, 11", "the PD needs much more control effort",
-               "tau_mean(pd_dist) / tau_mean(pid_dist)", _div(pd["tau_mean"], pid["tau_mean"]), ">", 1.5),
-        _claim("C5", "PID vs PD", "Figs. 9, 11", "the PD torque oscillates rapidly, the PID's oscillations are negligible",
-               "tau_rate_std(pd_dist) / tau_rate_std(pid_dist)", _div(pd["tau_rate_std"], pid["tau_rate_std"]), ">", 2.0),
-        _claim("C6", "PID with and without D", "Figs. 7 vs 13, 9 vs 14; sec. 5.4",
-               "with D the PID's performance is similar (slightly degraded) to D = 0",
-               "att_rms_full_deg(pid_dist) / att_rms_full_deg(pid_nodist)",
-               _div(pid["att_rms_full_deg"], nod["att_rms_full_deg"]), "in", (0.8, 1.25)),
-        _claim("C7", "PID with and without D", "Fig. 7", "under D the components of omega converge asymptotically to zero",
-               "omega_rms(pid_dist) (rad/s)", pid["omega_rms"], "<", 1e-4),
-        _claim("C8", "classic PID", "Figs. 15-18; sec. 5.5", "the classic (non-geometric) PID diverges (yaw error wrapped)",
-               "diverged(euler_pid_dist)", bool(c["euler_pid_dist"]["diverged"]), "==", True),
-        _claim("C9", "classic PID", "Figs. 15-18; sec. 5.5", "the classic (non-geometric) PID diverges (yaw error not wrapped)",
-               "diverged(euler_pid_unwrapped_dist)", bool(c["euler_pid_unwrapped_dist"]["diverged"]), "==", True),
-        _claim("C10", "Lyapunov", "Theorem 1, eq. (20)", "dV/dt = -k_DI|omega|^2 - k_I|F_I - omega|^2 for the law (8)",
-               "rel. residual of numerical dV/dt vs (20), paper variant, continuous run",
-               vd["paper"]["rel_resid_paper_formula"], "<", 1e-3),
-        _claim("C11", "Lyapunov", "Theorem 1, eq. (20)", "V is non-increasing under the law (8) for any gains with k_D > k_I",
-               "max numerical dV/dt (W), paper variant, soft gains, fast tumble",
-               vd["paper_soft"]["vdot_max"], "<=", 1e-6),
-        _claim("C12", "almost-global", "Theorem 1; abstract", "almost global asymptotic stability",
-               "converged / total from rest, all generic initial errors up to 180 deg, both variants",
-               min(la[v]["generic_converged"] / la[v]["generic_total"] for v in ("paper", "corrected")), "==", 1.0),
-        _claim("C13", "Lemma 1", "Lemma 1", "d/dt <K, I - Q> = omega^T S_K(Q)",
-               "rel. error along the continuous run", m["lemma1_rel_err"], "<", 1e-5),
-        _claim("C14", "integrators", "sec. 5.1", "the discretisation keeps R on SO(3) without re-projection",
-               "max |R^T R - I| of the paper's scheme, torque-free tumble", integ["paper"]["ortho_drift_max"], "<", 1e-10),
-        _claim("C15", "integrators", "sec. 5.1", "the paper's scheme is a Lie group variational integrator (conserves energy)",
-               "max relative energy drift of the paper's scheme, torque-free tumble",
-               integ["paper"]["energy_drift_max"], "<", 1e-6),
-        _claim("F1", "spin (beyond)", "study", "the corrected variant tracks a fast tumble at least as fast as the paper variant",
-               "min over gains and steps of critical rate(corrected) / critical rate(paper)",
-               min(_ratio(_crit(spin[s]["results"][f"{g}/corrected"]), _crit(spin[s]["results"][f"{g}/paper"]))
-                   for s in spin for g in m["spin"]["gains"]), ">=", 1.0, paper=False),
-        _claim("F2", "PX4 (beyond)", "study", "the geometric PID tracks attitude better than the PX4-style cascade",
-               "att_rms_deg(pid_dist) / att_rms_deg(px4_cascade_dist)",
-               _div(pid["att_rms_deg"], c["px4_cascade_dist"]["att_rms_deg"]), "<", 1.0, paper=False),
-        _claim("F3", "frequency (beyond)", "study", "the PID's advantage over the PD (sinusoid only) vanishes at high disturbance frequency",
-               "PID/PD attitude RMS ratio at the highest swept frequency, sine-only D",
-               m["freq_sweep"]["families"]["sine_only"]["att_ratio"][-1], ">", 0.9, paper=False),
-    ]  # fmt: skip
+        _claim(
+            "C1",
+            "PID vs PD",
+            "Figs. 7, 10, 12; sec. 5.3",
+            "the PID tracks the attitude significantly better than the PD under D",
+            "att_rms_deg(pid_dist) / att_rms_deg(pd_dist)",
+            _div(pid["att_rms_deg"], pd["att_rms_deg"]),
+            "<",
+            0.5,
+        ),
+        _claim(
+            "C2",
+            "PID vs PD",
+            "Figs. 7, 10",
+            "the PD's omega oscillates with noticeable amplitude, the PID's converges",
+            "omega_rms(pid_dist) / omega_rms(pd_dist)",
+            _div(pid["omega_rms"], pd["omega_rms"]),
+            "<",
+            0.5,
+        ),
+        _claim(
+            "C3",
+            "PID vs PD",
+            "sec. 5.3 (summary)",
+            "the PID tracks the same trajectory better",
+            "pos_rms_m(pid_dist) / pos_rms_m(pd_dist)",
+            _div(pid["pos_rms_m"], pd["pos_rms_m"]),
+            "<",
+            0.5,
+        ),
+        _claim(
+            "C4",
+            "PID vs PD",
+            "Figs. 9, 11",
+            "the PD needs much more control effort",
+            "tau_mean(pd_dist) / tau_mean(pid_dist)",
+            _div(pd["tau_mean"], pid["tau_mean"]),
+            ">",
+            1.5,
+        ),
+        _claim(
+            "C5",
+            "PID vs PD",
+            "Figs. 9, 11",
+            "the PD torque oscillates rapidly, the PID's oscillations are negligible",
+            "tau_rate_std(pd_dist) / tau_rate_std(pid_dist)",
+            _div(pd["tau_rate_std"], pid["tau_rate_std"]),
+            ">",
+            2.0,
+        ),
+        _claim(
+            "C6",
+            "PID with and without D",
+            "Figs. 7 vs 13, 9 vs 14; sec. 5.4",
+            "with D the PID's performance is similar (slightly degraded) to D = 0",
+            "att_rms_full_deg(pid_dist) / att_rms_full_deg(pid_nodist)",
+            _div(pid["att_rms_full_deg"], nod["att_rms_full_deg"]),
+            "in",
+            (0.8, 1.25),
+        ),
+        _claim(
+            "C7",
+            "PID with and without D",
+            "Fig. 7",
+            "under D the components of omega converge asymptotically to zero",
+            "omega_rms(pid_dist) (rad/s)",
+            pid["omega_rms"],
+            "<",
+            1e-4,
+        ),
+        _claim(
+            "C8",
+            "classic PID",
+            "Figs. 15-18; sec. 5.5",
+            "the classic (non-geometric) PID diverges (yaw error wrapped)",
+            "diverged(euler_pid_dist)",
+            bool(c["euler_pid_dist"]["diverged"]),
+            "==",
+            True,
+        ),
+        _claim(
+            "C9",
+            "classic PID",
+            "Figs. 15-18; sec. 5.5",
+            "the classic (non-geometric) PID diverges (yaw error not wrapped)",
+            "diverged(euler_pid_unwrapped_dist)",
+            bool(c["euler_pid_unwrapped_dist"]["diverged"]),
+            "==",
+            True,
+        ),
+        _claim(
+            "C10",
+            "Lyapunov",
+            "Theorem 1, eq. (20)",
+            "dV/dt = -k_DI|omega|^2 - k_I|F_I - omega|^2 for the law (8)",
+            "rel. residual of numerical dV/dt vs (20), paper variant, continuous run",
+            vd["paper"]["rel_resid_paper_formula"],
+            "<",
+            1e-3,
+        ),
+        _claim(
+            "C11",
+            "Lyapunov",
+            "Theorem 1, eq. (20)",
+            "V is non-increasing under the law (8) for any gains with k_D > k_I",
+            "max numerical dV/dt (W), paper variant, soft gains, fast tumble",
+            vd["paper_soft"]["vdot_max"],
+            "<=",
+            1e-6,
+        ),
+        _claim(
+            "C12",
+            "almost-global",
+            "Theorem 1; abstract",
+            "almost global asymptotic stability",
+            "converged / total from rest, all generic initial errors up to 180 deg, both variants",
+            min(la[v]["generic_converged"] / la[v]["generic_total"] for v in ("paper", "corrected")),
+            "==",
+            1.0,
+        ),
+        _claim(
+            "C13",
+            "Lemma 1",
+            "Lemma 1",
+            "d/dt <K, I - Q> = omega^T S_K(Q)",
+            "rel. error along the continuous run",
+            m["lemma1_rel_err"],
+            "<",
+            1e-5,
+        ),
+        _claim(
+            "C14",
+            "integrators",
+            "sec. 5.1",
+            "the discretisation keeps R on SO(3) without re-projection",
+            "max |R^T R - I| of the paper's scheme, torque-free tumble",
+            integ["paper"]["ortho_drift_max"],
+            "<",
+            1e-10,
+        ),
+        _claim(
+            "C15",
+            "integrators",
+            "sec. 5.1",
+            "the paper's scheme is a Lie group variational integrator (conserves energy)",
+            "max relative energy drift of the paper's scheme, torque-free tumble",
+            integ["paper"]["energy_drift_max"],
+            "<",
+            1e-6,
+        ),
+        _claim(
+            "F1",
+            "spin (beyond)",
+            "study",
+            "the corrected variant tracks a fast tumble at least as fast as the paper variant",
+            "min over gains and steps of critical rate(corrected) / critical rate(paper)",
+            min(
+                _ratio(_crit(spin[s]["results"][f"{g}/corrected"]), _crit(spin[s]["results"][f"{g}/paper"]))
+                for s in spin
+                for g in m["spin"]["gains"]
+            ),
+            ">=",
+            1.0,
+            paper=False,
+        ),
+        _claim(
+            "F2",
+            "PX4 (beyond)",
+            "study",
+            "the geometric PID tracks attitude better than the PX4-style cascade",
+            "att_rms_deg(pid_dist) / att_rms_deg(px4_cascade_dist)",
+            _div(pid["att_rms_deg"], c["px4_cascade_dist"]["att_rms_deg"]),
+            "<",
+            1.0,
+            paper=False,
+        ),
+        _claim(
+            "F3",
+            "frequency (beyond)",
+            "study",
+            "the PID's advantage over the PD (sinusoid only) vanishes at high disturbance frequency",
+            "PID/PD attitude RMS ratio at the highest swept frequency, sine-only D",
+            m["freq_sweep"]["families"]["sine_only"]["att_ratio"][-1],
+            ">",
+            0.9,
+            paper=False,
+        ),
+    ]
     return out
 
 

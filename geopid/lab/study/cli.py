@@ -26,12 +26,12 @@ import math
 import platform
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 SCHEMA_VERSION = 1
 
@@ -56,14 +56,38 @@ class StudyConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
     @staticmethod
-    def make(quick: bool) -> "StudyConfig":
+    def make(quick: bool) -> StudyConfig:
         if quick:
-            return StudyConfig(True, 2.0, 4e-3, 10.0, tuple(np.geomspace(1.0, 100.0, 9).round(3)), (0.01, 0.002), 6.0,
-                               (30.0, 90.0, 150.0, 179.0, 180.0), 20, 10.0, 100.0,
-                               tuple(math.pi * 2.0 ** np.array([-5.0, -2.0, 0.0, 2.0, 5.0])), 20.0)  # fmt: skip
-        return StudyConfig(False, 4.0, 2e-3, None, tuple(np.geomspace(1.0, 100.0, 15).round(3)), (0.01, 0.002, 0.0005), 10.0,
-                           (30.0, 60.0, 90.0, 120.0, 150.0, 170.0, 175.0, 179.0, 180.0), 60, 10.0, 1000.0,
-                           tuple(math.pi * 2.0 ** np.arange(-6.0, 6.0)), None)  # fmt: skip
+            return StudyConfig(
+                True,
+                2.0,
+                4e-3,
+                10.0,
+                tuple(np.geomspace(1.0, 100.0, 9).round(3)),
+                (0.01, 0.002),
+                6.0,
+                (30.0, 90.0, 150.0, 179.0, 180.0),
+                20,
+                10.0,
+                100.0,
+                tuple(math.pi * 2.0 ** np.array([-5.0, -2.0, 0.0, 2.0, 5.0])),
+                20.0,
+            )
+        return StudyConfig(
+            False,
+            4.0,
+            2e-3,
+            None,
+            tuple(np.geomspace(1.0, 100.0, 15).round(3)),
+            (0.01, 0.002, 0.0005),
+            10.0,
+            (30.0, 60.0, 90.0, 120.0, 150.0, 170.0, 175.0, 179.0, 180.0),
+            60,
+            10.0,
+            1000.0,
+            tuple(math.pi * 2.0 ** np.arange(-6.0, 6.0)),
+            None,
+        )
 
 
 class Progress:
@@ -80,8 +104,11 @@ class Progress:
         t = time.perf_counter()
         out = fn()
         self.timings[name] = time.perf_counter() - t
-        print(f"[{self.k}/{self.total}] {name}: {self.timings[name]:.1f} s (total {time.perf_counter() - self.t0:.1f} s)",
-              file=self.stream, flush=True)  # fmt: skip
+        print(
+            f"[{self.k}/{self.total}] {name}: {self.timings[name]:.1f} s (total {time.perf_counter() - self.t0:.1f} s)",
+            file=self.stream,
+            flush=True,
+        )
         return out
 
     def note(self, msg: str) -> None:
@@ -108,10 +135,7 @@ def _json_safe(x: Any) -> Any:
 
 def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
     """Run everything, write ``out/metrics.json``, the PNGs and ``out/report.md``; return the metrics dict."""
-    from mixer.airframe import default_airframe
     from geopid.lab.offline import make_disturbance
-    from geopid.scenario import load_scenario
-
     from geopid.lab.study import claims as claims_mod
     from geopid.lab.study import figures as figs
     from geopid.lab.study import report as report_mod
@@ -119,6 +143,8 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
     from geopid.lab.study.integrators import OMEGA0, integrator_study
     from geopid.lab.study.lyap import continuous_run, flight_vdot, lemma1_check, paper_disturbance, residuals
     from geopid.lab.study.sweeps import SPIN_GAINS, SPIN_K, freq_summary, freq_sweep, large_angle_sweep, spin_sweep
+    from geopid.scenario import load_scenario
+    from mixer.airframe import default_airframe
 
     cfg = StudyConfig.make(quick)
     out.mkdir(parents=True, exist_ok=True)
@@ -130,8 +156,11 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
     m: dict[str, Any] = {"schema_version": SCHEMA_VERSION}
     d_obj = make_disturbance(sc)
     tw = np.linspace(sc.duration - sc.metrics_window, sc.duration, 2001)
-    m["disturbance"] = {"mean_norm_window": float(np.mean([np.linalg.norm(d_obj(x)) for x in tw])),  # type: ignore[misc]
-                        "bound": float(d_obj.bound), "omega": sc.disturbance.omega}  # type: ignore[union-attr]
+    m["disturbance"] = {
+        "mean_norm_window": float(np.mean([np.linalg.norm(d_obj(x)) for x in tw])),  # type: ignore[misc]
+        "bound": float(d_obj.bound),
+        "omega": sc.disturbance.omega,
+    }  # type: ignore[union-attr]
 
     # 1. the paper's cases
     def _cases() -> dict[str, Any]:
@@ -139,19 +168,33 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
         for name in CASES:
             c = fly_case(name)
             flown[name] = c
-            prog.note(f"    {name}: att RMS {c.metrics['att_rms_deg']:.4f} deg, tau max {c.metrics['tau_max']:.3g} N m, "
-                      f"diverged {c.metrics['diverged']} ({c.result.wall_time:.2f} s)")  # fmt: skip
+            prog.note(
+                f"    {name}: att RMS {c.metrics['att_rms_deg']:.4f} deg, tau max {c.metrics['tau_max']:.3g} N m, "
+                f"diverged {c.metrics['diverged']} ({c.result.wall_time:.2f} s)"
+            )
         return flown
 
     flown = prog.step("paper cases on paper-helix (7 flights of 30 s)", _cases)
-    m["cases"] = {n: {**{k: c.metrics[k] for k in CASE_KEYS}, **{k: v for k, v in c.metrics.items() if k not in CASE_KEYS},
-                      "overrides": list(c.overrides), "description": c.description} for n, c in flown.items()}  # fmt: skip
-    m["euler_seam"] = {"unwrapped": seam_analysis(flown["euler_pid_unwrapped_dist"].result),
-                       "wrapped": seam_analysis(flown["euler_pid_dist"].result)}  # fmt: skip
+    m["cases"] = {
+        n: {
+            **{k: c.metrics[k] for k in CASE_KEYS},
+            **{k: v for k, v in c.metrics.items() if k not in CASE_KEYS},
+            "overrides": list(c.overrides),
+            "description": c.description,
+        }
+        for n, c in flown.items()
+    }
+    m["euler_seam"] = {
+        "unwrapped": seam_analysis(flown["euler_pid_unwrapped_dist"].result),
+        "wrapped": seam_analysis(flown["euler_pid_dist"].result),
+    }
 
     # 2. Lemma 1 and the Lyapunov derivative
-    soft = type("Gains", (), {"K": SPIN_K, "k_P": SPIN_GAINS["soft"][0], "k_D": SPIN_GAINS["soft"][1],
-                              "k_I": SPIN_GAINS["soft"][2]})  # fmt: skip
+    soft = type(
+        "Gains",
+        (),
+        {"K": SPIN_K, "k_P": SPIN_GAINS["soft"][0], "k_D": SPIN_GAINS["soft"][1], "k_I": SPIN_GAINS["soft"][2]},
+    )
     dist = paper_disturbance()
 
     def _lyap() -> dict[str, Any]:
@@ -162,9 +205,12 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
             "corrected_soft": continuous_run("corrected", soft, J, cfg.lyap_T, cfg.lyap_h),
             "corrected_dist": continuous_run("corrected", gains, J, cfg.lyap_T, cfg.lyap_h, disturbance=dist),
         }
-        fl = {"paper": flight_vdot(flown["pid_dist"].result, gains, J, "paper", dist, cfg.flight_vdot_T),
-              "corrected": flight_vdot(flown["pid_corrected_dist"].result, gains, J, "corrected", dist,
-                                       cfg.flight_vdot_T)}  # fmt: skip
+        fl = {
+            "paper": flight_vdot(flown["pid_dist"].result, gains, J, "paper", dist, cfg.flight_vdot_T),
+            "corrected": flight_vdot(
+                flown["pid_corrected_dist"].result, gains, J, "corrected", dist, cfg.flight_vdot_T
+            ),
+        }
         return {"runs": runs, "flight": fl}
 
     ly = prog.step("Lemma 1 and dV/dt (continuous RK4 runs, and along the flights)", _lyap)
@@ -174,31 +220,50 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
     m["vdot"] = {
         "continuous": {k: residuals(r) for k, r in ly["runs"].items()},
         "flight": {k: {kk: vv for kk, vv in v.items() if kk != "series"} for k, v in ly["flight"].items()},
-        "setup": {"T": cfg.lyap_T, "h": cfg.lyap_h, "reference": "TumblingAttitude((0.3, 0.2, 1), 8 rad/s, nod 0.5 rad at 1.5 rad/s)",
-                  "initial_error_deg": float(np.degrees(np.linalg.norm([1.2, -1.0, 1.1]))),
-                  "soft_gains": {"k_P": soft.k_P, "k_D": soft.k_D, "k_I": soft.k_I},
-                  "scenario_gains": {"k_P": gains.k_P, "k_D": gains.k_D, "k_I": gains.k_I}},
-    }  # fmt: skip
+        "setup": {
+            "T": cfg.lyap_T,
+            "h": cfg.lyap_h,
+            "reference": "TumblingAttitude((0.3, 0.2, 1), 8 rad/s, nod 0.5 rad at 1.5 rad/s)",
+            "initial_error_deg": float(np.degrees(np.linalg.norm([1.2, -1.0, 1.1]))),
+            "soft_gains": {"k_P": soft.k_P, "k_D": soft.k_D, "k_I": soft.k_I},
+            "scenario_gains": {"k_P": gains.k_P, "k_D": gains.k_D, "k_I": gains.k_I},
+        },
+    }
 
     # 3. spin sweep
-    m["spin"] = prog.step("spin-rate sweep (batch plant)", lambda: spin_sweep(af, cfg.spin_rates, cfg.spin_steps,
-                                                                             cfg.spin_T, report=prog.note))  # fmt: skip
+    m["spin"] = prog.step(
+        "spin-rate sweep (batch plant)",
+        lambda: spin_sweep(af, cfg.spin_rates, cfg.spin_steps, cfg.spin_T, report=prog.note),
+    )
 
     # 4. large angles
-    la = prog.step("large initial attitude errors (batch plant)",
-                   lambda: large_angle_sweep(af, gains, cfg.la_angles, cfg.la_random_axes, cfg.la_T, report=prog.note))
+    la = prog.step(
+        "large initial attitude errors (batch plant)",
+        lambda: large_angle_sweep(af, gains, cfg.la_angles, cfg.la_random_axes, cfg.la_T, report=prog.note),
+    )
     m["large_angle"] = {k: v for k, v in la.items() if k != "curves"}
 
     # 5. integrators
     integ = prog.step(f"integrators, torque-free tumble over {cfg.integ_T:g} s", lambda: integrator_study(cfg.integ_T))
-    m["integrators"] = {n: {"energy_drift_max": float(r.energy.max()), "energy_drift_end": float(r.energy[-1]),
-                            "momentum_drift_max": float(r.momentum.max()), "ortho_drift_max": float(r.ortho.max()),
-                            "us_per_step": r.us_per_step, "T": cfg.integ_T, "h": 0.01, "omega0": list(OMEGA0)}
-                        for n, r in integ.items()}  # fmt: skip
+    m["integrators"] = {
+        n: {
+            "energy_drift_max": float(r.energy.max()),
+            "energy_drift_end": float(r.energy[-1]),
+            "momentum_drift_max": float(r.momentum.max()),
+            "ortho_drift_max": float(r.ortho.max()),
+            "us_per_step": r.us_per_step,
+            "T": cfg.integ_T,
+            "h": 0.01,
+            "omega0": list(OMEGA0),
+        }
+        for n, r in integ.items()
+    }
 
     # 6. frequency sweep
-    m["freq_sweep"] = prog.step("disturbance-frequency sweep (PID and PD flights)",
-                                lambda: freq_sweep(cfg.freqs, duration=cfg.freq_duration, report=prog.note))
+    m["freq_sweep"] = prog.step(
+        "disturbance-frequency sweep (PID and PD flights)",
+        lambda: freq_sweep(cfg.freqs, duration=cfg.freq_duration, report=prog.note),
+    )
     m["freq_sweep"]["duration"] = cfg.freq_duration or sc.duration
     m["freq_sweep"]["summary"] = freq_summary(m["freq_sweep"], sc.disturbance.omega)
 
@@ -212,27 +277,54 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
         w = sc.metrics_window
         todo: list[tuple[str, Callable[[Path], str]]] = [
             ("disturbance.png", lambda p: figs.fig_disturbance(p, d)),
-            ("case_pid_dist.png", lambda p: figs.fig_case(p, flown["pid_dist"].result,
-                                                          "pid_dist: geometric PID (paper variant) with D", window=w)),
-            ("case_pd_dist.png", lambda p: figs.fig_case(p, flown["pd_dist"].result,
-                                                         "pd_dist: geometric PD (k_I = 0) with D (paper Figs. 10-11)", window=w)),
-            ("case_pid_nodist.png", lambda p: figs.fig_case(p, flown["pid_nodist"].result,
-                                                            "pid_nodist: geometric PID with D = 0 (paper Figs. 13-14)", window=w)),
-            ("case_euler_pid.png", lambda p: figs.fig_case(p, flown["euler_pid_unwrapped_dist"].result,
-                                                           "euler_pid_unwrapped_dist: classic Euler PID, yaw not wrapped (solid; paper Figs. 15-18)",
-                                                           overlay=flown["euler_pid_dist"].result,
-                                                           overlay_label="Euler PID, yaw wrapped", window=w)),
+            (
+                "case_pid_dist.png",
+                lambda p: figs.fig_case(
+                    p, flown["pid_dist"].result, "pid_dist: geometric PID (paper variant) with D", window=w
+                ),
+            ),
+            (
+                "case_pd_dist.png",
+                lambda p: figs.fig_case(
+                    p, flown["pd_dist"].result, "pd_dist: geometric PD (k_I = 0) with D (paper Figs. 10-11)", window=w
+                ),
+            ),
+            (
+                "case_pid_nodist.png",
+                lambda p: figs.fig_case(
+                    p, flown["pid_nodist"].result, "pid_nodist: geometric PID with D = 0 (paper Figs. 13-14)", window=w
+                ),
+            ),
+            (
+                "case_euler_pid.png",
+                lambda p: figs.fig_case(
+                    p,
+                    flown["euler_pid_unwrapped_dist"].result,
+                    "euler_pid_unwrapped_dist: classic Euler PID, yaw not wrapped (solid; paper Figs. 15-18)",
+                    overlay=flown["euler_pid_dist"].result,
+                    overlay_label="Euler PID, yaw wrapped",
+                    window=w,
+                ),
+            ),
             ("pid_vs_pd.png", lambda p: figs.fig_pid_vs_pd(p, flown["pid_dist"].result, flown["pd_dist"].result, w)),
-            ("euler_seam.png", lambda p: figs.fig_euler_seam(p, flown["euler_pid_unwrapped_dist"].result,
-                                                             flown["euler_pid_dist"].result, _seam_t(m))),
+            (
+                "euler_seam.png",
+                lambda p: figs.fig_euler_seam(
+                    p, flown["euler_pid_unwrapped_dist"].result, flown["euler_pid_dist"].result, _seam_t(m)
+                ),
+            ),
             ("freq_sweep.png", lambda p: figs.fig_freq_sweep(p, m["freq_sweep"], sc.disturbance.omega)),
             ("spin.png", lambda p: figs.fig_spin(p, m["spin"])),
             ("lyapunov.png", lambda p: figs.fig_lyapunov(p, ly["runs"])),
             ("large_angle.png", lambda p: figs.fig_large_angle(p, la)),
             ("integrators.png", lambda p: figs.fig_integrators(p, integ)),
-            ("px4_vs_pid.png", lambda p: figs.fig_px4(p, {k: flown[k].result for k in ("pid_dist", "pid_corrected_dist",
-                                                                                         "px4_cascade_dist")}, w)),
-        ]  # fmt: skip
+            (
+                "px4_vs_pid.png",
+                lambda p: figs.fig_px4(
+                    p, {k: flown[k].result for k in ("pid_dist", "pid_corrected_dist", "px4_cascade_dist")}, w
+                ),
+            ),
+        ]
         for name, fn in todo:
             caps[name] = fn(out / name)
         return caps
@@ -240,10 +332,16 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
     m["figures"] = prog.step("figures", _figs)
 
     # 9. report
-    m["meta"] = {"quick": quick, "scenario": sc.name, "python": platform.python_version(), "numpy": np.__version__,
-                 "config": {k: v for k, v in cfg.__dict__.items() if k != "extra"},
-                 "timings_s": dict(prog.timings), "total_s": time.perf_counter() - prog.t0,
-                 "generated": time.strftime("%Y-%m-%d %H:%M:%S")}  # fmt: skip
+    m["meta"] = {
+        "quick": quick,
+        "scenario": sc.name,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "config": {k: v for k, v in cfg.__dict__.items() if k != "extra"},
+        "timings_s": dict(prog.timings),
+        "total_s": time.perf_counter() - prog.t0,
+        "generated": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
     safe = _json_safe(m)
 
     def _write() -> None:

@@ -8,29 +8,43 @@ World NED is drawn with "up" = ``-z`` so the helix climbs on the page.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.ticker  # noqa: E402
-import numpy as np  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import matplotlib.ticker
+import numpy as np
+from numpy.typing import NDArray
 
-from geopid.so3 import euler_zyx_from_matrix  # noqa: E402
+from geopid.so3 import euler_zyx_from_matrix
 
 Array = NDArray[np.float64]
 
 DPI = 110
 FLOOR = 1e-9  # log-scale floor for error norms that reach round-off (D = 0)
 
-COLORS = {"pid_dist": "C0", "pid_corrected_dist": "C9", "pd_dist": "C3", "pid_nodist": "C2",
-          "euler_pid_dist": "C1", "euler_pid_unwrapped_dist": "C4", "px4_cascade_dist": "C5"}  # fmt: skip
-LABELS = {"pid_dist": "geometric PID (paper)", "pid_corrected_dist": "geometric PID (corrected)",
-          "pd_dist": "geometric PD", "pid_nodist": "geometric PID, D = 0", "euler_pid_dist": "Euler PID (wrapped)",
-          "euler_pid_unwrapped_dist": "Euler PID (unwrapped)", "px4_cascade_dist": "PX4 cascade"}  # fmt: skip
+COLORS = {
+    "pid_dist": "C0",
+    "pid_corrected_dist": "C9",
+    "pd_dist": "C3",
+    "pid_nodist": "C2",
+    "euler_pid_dist": "C1",
+    "euler_pid_unwrapped_dist": "C4",
+    "px4_cascade_dist": "C5",
+}
+LABELS = {
+    "pid_dist": "geometric PID (paper)",
+    "pid_corrected_dist": "geometric PID (corrected)",
+    "pd_dist": "geometric PD",
+    "pid_nodist": "geometric PID, D = 0",
+    "euler_pid_dist": "Euler PID (wrapped)",
+    "euler_pid_unwrapped_dist": "Euler PID (unwrapped)",
+    "px4_cascade_dist": "PX4 cascade",
+}
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -63,7 +77,9 @@ def fig_disturbance(path: Path, disturbance: Any, T: float = 10.0) -> str:
         ax.plot(t, d[:, i], label=lab)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("torque (N m)")
-    ax.set_title("Disturbance torque D(t) = c + a sin(pi t + phi) (paper Fig. 2; ARCHITECTURE.md section 8 values)", fontsize=10)
+    ax.set_title(
+        "Disturbance torque D(t) = c + a sin(pi t + phi) (paper Fig. 2; ARCHITECTURE.md section 8 values)", fontsize=10
+    )
     ax.grid(alpha=0.3)
     ax.margins(y=0.3)
     ax.legend(ncol=3, fontsize=8, loc="upper center")
@@ -71,8 +87,15 @@ def fig_disturbance(path: Path, disturbance: Any, T: float = 10.0) -> str:
     return "Paper Fig. 2: the three components of the disturbance torque D(t) (N m, body), ARCHITECTURE.md section 8's values."
 
 
-def fig_case(path: Path, res: Any, title: str, overlay: Any = None, overlay_label: str = "",
-             window: float = 10.0, label: str = "") -> str:  # fmt: skip
+def fig_case(
+    path: Path,
+    res: Any,
+    title: str,
+    overlay: Any = None,
+    overlay_label: str = "",
+    window: float = 10.0,
+    label: str = "",
+) -> str:
     """Paper Figs. 3-9 for one flight: 3D path, |b~|, |v~|, thrust, omega, attitude error, |tau|, |tau| steady state.
 
     ``overlay``: a second ``FlightResult`` drawn dashed in the time panels (e.g. the wrapped Euler PID).
@@ -95,8 +118,11 @@ def fig_case(path: Path, res: Any, title: str, overlay: Any = None, overlay_labe
     t = res.t
     panels = [
         ("position error |b - b_d| (m), log (Fig. 4)", lambda r: _floor(r.pos_err), True),
-        ("velocity error |v - v_d| (m/s), log (Fig. 5)",
-         lambda r: _floor(np.linalg.norm(r.velocity - r.velocity_d, axis=1)), True),
+        (
+            "velocity error |v - v_d| (m/s), log (Fig. 5)",
+            lambda r: _floor(np.linalg.norm(r.velocity - r.velocity_d, axis=1)),
+            True,
+        ),
         ("thrust f (N) (Fig. 6)", lambda r: r.thrust, False),
         (None, None, False),  # omega components
         ("attitude error angle of Q (deg), log (Fig. 8)", lambda r: _floor(r.att_err_deg), True),
@@ -139,16 +165,21 @@ def fig_case(path: Path, res: Any, title: str, overlay: Any = None, overlay_labe
     else:
         ax.set_ylim(0.0, 1.15 * float(np.max(tw)) + 1e-12)
     _finish(fig, path, title)
-    return (f"{title}. Panels as the paper's Figs. 3-9: 3D path (up = -z), position and velocity error norms, "
-            "thrust, the components of omega, the attitude error angle, |tau| (log scales where marked), "
-            f"and |tau| over the metrics window.")  # fmt: skip
+    return (
+        f"{title}. Panels as the paper's Figs. 3-9: 3D path (up = -z), position and velocity error norms, "
+        "thrust, the components of omega, the attitude error angle, |tau| (log scales where marked), "
+        f"and |tau| over the metrics window."
+    )
 
 
-def _flight_comparison(path: Path, flights: Sequence[tuple[Any, dict[str, Any]]], titles: Sequence[str],
-                       title: str, window: float) -> None:
+def _flight_comparison(
+    path: Path, flights: Sequence[tuple[Any, dict[str, Any]]], titles: Sequence[str], title: str, window: float
+) -> None:
     """2 x 2 panels of ``flights`` (each a ``FlightResult`` and its line style): attitude error angle,
     ``|omega|`` and position error against time (log), and ``|tau|`` over the metrics window (linear)."""
-    fig, axs = plt.subplots(2, 2, figsize=(12, 7), gridspec_kw=dict(left=0.06, right=0.98, top=0.91, bottom=0.07, wspace=0.18, hspace=0.32))
+    fig, axs = plt.subplots(
+        2, 2, figsize=(12, 7), gridspec_kw=dict(left=0.06, right=0.98, top=0.91, bottom=0.07, wspace=0.18, hspace=0.32)
+    )
     for r, kw in flights:
         axs[0, 0].plot(r.t, _floor(r.att_err_deg), **kw)
         axs[0, 1].plot(r.t, _floor(r.omega_err), **kw)
@@ -167,24 +198,36 @@ def _flight_comparison(path: Path, flights: Sequence[tuple[Any, dict[str, Any]]]
 
 def fig_pid_vs_pd(path: Path, pid: Any, pd: Any, window: float = 10.0) -> str:
     """Paper Fig. 12 (attitude error norm of both) plus |omega|, |tau| and the position error of both."""
-    flights = [(r, dict(color=COLORS[key], lw=0.9, label=LABELS[key])) for r, key in ((pd, "pd_dist"), (pid, "pid_dist"))]
-    titles = ("attitude error angle (deg), log (Fig. 12)", "|omega| (rad/s), log (Figs. 7, 10)",
-              "position error |b - b_d| (m), log", f"|tau| (N m), last {window:g} s, linear (Figs. 9, 11)")
-    _flight_comparison(path, flights, titles, "Geometric PID against geometric PD under the disturbance (paper-helix)",
-                       window)
-    return ("PID (paper variant) against PD under D: attitude error (paper Fig. 12), |omega|, position error, "
-            "and |tau| over the metrics window (linear).")
+    flights = [
+        (r, dict(color=COLORS[key], lw=0.9, label=LABELS[key])) for r, key in ((pd, "pd_dist"), (pid, "pid_dist"))
+    ]
+    titles = (
+        "attitude error angle (deg), log (Fig. 12)",
+        "|omega| (rad/s), log (Figs. 7, 10)",
+        "position error |b - b_d| (m), log",
+        f"|tau| (N m), last {window:g} s, linear (Figs. 9, 11)",
+    )
+    _flight_comparison(
+        path, flights, titles, "Geometric PID against geometric PD under the disturbance (paper-helix)", window
+    )
+    return (
+        "PID (paper variant) against PD under D: attitude error (paper Fig. 12), |omega|, position error, "
+        "and |tau| over the metrics window (linear)."
+    )
 
 
 def fig_euler_seam(path: Path, unwrapped: Any, wrapped: Any, t0: float, span: float = 2.0) -> str:
     """Zoom on the yaw seam at ``t0``: yaw_d and yaw, |tau| and the attitude error of both Euler PIDs."""
-    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True, gridspec_kw=dict(left=0.1, right=0.98, top=0.94, bottom=0.07, hspace=0.12))
+    fig, axs = plt.subplots(
+        3, 1, figsize=(9, 8), sharex=True, gridspec_kw=dict(left=0.1, right=0.98, top=0.94, bottom=0.07, hspace=0.12)
+    )
     for r, key in ((unwrapped, "euler_pid_unwrapped_dist"), (wrapped, "euler_pid_dist")):
         sel = (r.t >= t0 - 0.3) & (r.t <= t0 + span)
         yaw = np.unwrap(np.array([euler_zyx_from_matrix(R)[2] for R in r.R[sel]]))
         axs[0].plot(r.t[sel], np.degrees(yaw), color=COLORS[key], lw=1.0, label=f"yaw, {LABELS[key]}")
-        axs[1].plot(r.t[sel], _floor(np.linalg.norm(r.torque[sel], axis=1)), color=COLORS[key], lw=1.0,
-                    label=LABELS[key])  # fmt: skip
+        axs[1].plot(
+            r.t[sel], _floor(np.linalg.norm(r.torque[sel], axis=1)), color=COLORS[key], lw=1.0, label=LABELS[key]
+        )
         axs[2].plot(r.t[sel], r.att_err_deg[sel], color=COLORS[key], lw=1.0, label=LABELS[key])
     sel = (unwrapped.t >= t0 - 0.3) & (unwrapped.t <= t0 + span)
     axs[0].plot(unwrapped.t[sel], np.degrees(np.unwrap(unwrapped.yaw_d[sel])), "k:", lw=1.2, label="psi_d")
@@ -199,9 +242,11 @@ def fig_euler_seam(path: Path, unwrapped: Any, wrapped: Any, t0: float, span: fl
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="right")
     _finish(fig, path, f"Classic Euler PID at the yaw seam (psi_d crosses +-180 deg at t = {t0:.2f} s)")
-    return (f"The classic Euler PID where psi_d crosses +-180 deg (t = {t0:.2f} s): vehicle yaw and psi_d (angles "
-            "unwrapped for plotting), |tau| (log) and attitude error, with (orange) and without (purple) wrapping of "
-            "the yaw error in the law.")
+    return (
+        f"The classic Euler PID where psi_d crosses +-180 deg (t = {t0:.2f} s): vehicle yaw and psi_d (angles "
+        "unwrapped for plotting), |tau| (log) and attitude error, with (orange) and without (purple) wrapping of "
+        "the yaw error in the law."
+    )
 
 
 # --------------------------------------------------------------------------
@@ -212,7 +257,9 @@ def fig_euler_seam(path: Path, unwrapped: Any, wrapped: Any, t0: float, span: fl
 def fig_freq_sweep(path: Path, fs: dict[str, Any], paper_omega: float = math.pi) -> str:
     """PID/PD ratios of attitude and position RMS against the disturbance frequency."""
     f = np.array(fs["freqs"])
-    fig, axs = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw=dict(left=0.06, right=0.98, top=0.86, bottom=0.13, wspace=0.18))
+    fig, axs = plt.subplots(
+        1, 2, figsize=(12, 4.2), gridspec_kw=dict(left=0.06, right=0.98, top=0.86, bottom=0.13, wspace=0.18)
+    )
     for fam, style in (("full", "o-"), ("sine_only", "s--")):
         rows = fs["families"][fam]
         lab = "full D (constant + sinusoid)" if fam == "full" else "sinusoid only (constant = 0)"
@@ -228,19 +275,30 @@ def fig_freq_sweep(path: Path, fs: dict[str, Any], paper_omega: float = math.pi)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
     _finish(fig, path, "Disturbance frequency against the PID/PD ratio (paper-helix, steady state)")
-    return ("Steady-state PID/PD ratios of attitude and position RMS error against the disturbance's frequency, "
-            "for the full D(t) and for its sinusoidal part alone (log-log; 1 = no advantage). Below 2 pi / 10 s = "
-            "0.63 rad/s the 10 s metrics window holds less than one period of D, so those points depend on its phase.")
+    return (
+        "Steady-state PID/PD ratios of attitude and position RMS error against the disturbance's frequency, "
+        "for the full D(t) and for its sinusoidal part alone (log-log; 1 = no advantage). Below 2 pi / 10 s = "
+        "0.63 rad/s the 10 s metrics window holds less than one period of D, so those points depend on its phase."
+    )
 
 
 def fig_spin(path: Path, spin: dict[str, Any]) -> str:
     """Max attitude error over the last 2 s against the tumble rate, per step, gains and variant."""
     rates = np.array(spin["rates"])
     steps = list(spin["by_step"])
-    fig, axs = plt.subplots(1, len(steps), figsize=(5.6 * len(steps), 5.0), squeeze=False,
-                            gridspec_kw=dict(left=0.05, right=0.99, top=0.88, bottom=0.27, wspace=0.2))  # fmt: skip
-    styles = {"scenario/paper": ("C0", "o-"), "scenario/corrected": ("C9", "s--"), "soft/paper": ("C3", "o-"),
-              "soft/corrected": ("C1", "s--")}  # fmt: skip
+    fig, axs = plt.subplots(
+        1,
+        len(steps),
+        figsize=(5.6 * len(steps), 5.0),
+        squeeze=False,
+        gridspec_kw=dict(left=0.05, right=0.99, top=0.88, bottom=0.27, wspace=0.2),
+    )
+    styles = {
+        "scenario/paper": ("C0", "o-"),
+        "scenario/corrected": ("C9", "s--"),
+        "soft/paper": ("C3", "o-"),
+        "soft/corrected": ("C1", "s--"),
+    }
     handles = []
     for j, (ax, key) in enumerate(zip(axs[0], steps)):
         res = spin["by_step"][key]["results"]
@@ -257,12 +315,27 @@ def fig_spin(path: Path, spin: dict[str, Any]) -> str:
         for g, col in (("scenario", "C0"), ("soft", "C3")):
             b = spin["bound_rate"][g]
             if b is not None and math.isfinite(b):
-                vls.append(ax.axvline(b, color=col, ls=":", lw=1.2,
-                                      label=f"{g} gains: |J Omega_d| = 2 sqrt(k_I k_DI) at {b:.3g} rad/s"))  # fmt: skip
+                vls.append(
+                    ax.axvline(
+                        b,
+                        color=col,
+                        ls=":",
+                        lw=1.2,
+                        label=f"{g} gains: |J Omega_d| = 2 sqrt(k_I k_DI) at {b:.3g} rad/s",
+                    )
+                )
         if j == 0:
             handles += [hl] + vls
-        ax.text(0.98, 0.03, "\n".join(lines), transform=ax.transAxes, ha="right", va="bottom", fontsize=7,
-                bbox=dict(facecolor="white", alpha=0.85, edgecolor="0.7"))  # fmt: skip
+        ax.text(
+            0.98,
+            0.03,
+            "\n".join(lines),
+            transform=ax.transAxes,
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            bbox=dict(facecolor="white", alpha=0.85, edgecolor="0.7"),
+        )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("tumble spin rate (rad/s)")
@@ -271,14 +344,18 @@ def fig_spin(path: Path, spin: dict[str, Any]) -> str:
         ax.grid(alpha=0.3, which="both")
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
     _finish(fig, path, "Tracking a fast tumbling R_d(t): paper vs corrected variant, scenario and soft gains")
-    return ("Attitude loop alone (batch plant) tracking a tumble of increasing rate from 10 deg off, one panel per "
-            "plant/control step: the largest error over the last 2 s (boxes: where each loses tracking); the dotted "
-            "lines mark where the paper law's dV/dt bound stops guaranteeing a decrease.")
+    return (
+        "Attitude loop alone (batch plant) tracking a tumble of increasing rate from 10 deg off, one panel per "
+        "plant/control step: the largest error over the last 2 s (boxes: where each loses tracking); the dotted "
+        "lines mark where the paper law's dV/dt bound stops guaranteeing a decrease."
+    )
 
 
 def fig_lyapunov(path: Path, runs: dict[str, Any], flight: dict[str, Any] | None = None) -> str:
     """V and dV/dt along the continuous runs: numerical against the paper's (20) and the corrected formula."""
-    fig, axs = plt.subplots(2, 2, figsize=(12.5, 8), gridspec_kw=dict(left=0.06, right=0.98, top=0.92, bottom=0.07, wspace=0.18, hspace=0.3))
+    fig, axs = plt.subplots(
+        2, 2, figsize=(12.5, 8), gridspec_kw=dict(left=0.06, right=0.98, top=0.92, bottom=0.07, wspace=0.18, hspace=0.3)
+    )
     p, c = runs["paper"], runs["corrected"]
     axs[0, 0].plot(p.t, np.maximum(p.V, FLOOR), "C0", label="paper variant (8)")
     axs[0, 0].plot(c.t, np.maximum(c.V, FLOOR), "C9--", label="corrected variant")
@@ -295,10 +372,21 @@ def fig_lyapunov(path: Path, runs: dict[str, Any], flight: dict[str, Any] | None
     axs[0, 1].set_title("dV/dt (W), paper variant, scenario gains (first 1.5 s)", fontsize=10)
     for key, run, c1, c2 in (("paper", p, "C3", "C0"), ("corrected", c, "C9", "C2")):
         ok = np.isfinite(run.vdot_num)
-        axs[1, 0].plot(run.t[ok], _floor(np.abs(run.vdot_num - run.vdot_paper)[ok]), color=c1, lw=0.9,
-                       label=f"{key} variant: |num - (20)|")  # fmt: skip
-        axs[1, 0].plot(run.t[ok], _floor(np.abs(run.vdot_num - run.vdot_corrected)[ok]), color=c2, lw=0.9,
-                       ls=":" if key == "paper" else "--", label=f"{key} variant: |num - corrected formula|")  # fmt: skip
+        axs[1, 0].plot(
+            run.t[ok],
+            _floor(np.abs(run.vdot_num - run.vdot_paper)[ok]),
+            color=c1,
+            lw=0.9,
+            label=f"{key} variant: |num - (20)|",
+        )
+        axs[1, 0].plot(
+            run.t[ok],
+            _floor(np.abs(run.vdot_num - run.vdot_corrected)[ok]),
+            color=c2,
+            lw=0.9,
+            ls=":" if key == "paper" else "--",
+            label=f"{key} variant: |num - corrected formula|",
+        )
     axs[1, 0].set_yscale("log")
     axs[1, 0].set_title("residuals of the formulas (W), log", fontsize=10)
     ok = np.isfinite(ps.vdot_num)
@@ -313,15 +401,19 @@ def fig_lyapunov(path: Path, runs: dict[str, Any], flight: dict[str, Any] | None
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     _finish(fig, path, "Lyapunov function of Theorem 1 along closed-loop runs (RK4, tumbling R_d)")
-    return ("V and dV/dt along continuous-time runs from ~110 deg off a tumbling reference: the numerical "
-            "derivative against the paper's (20) and against (20) plus the dropped term -F_I^T((J Omega) x omega) "
-            "(log panels floored at 1e-9: V and the residuals reach the integration's round-off there).")
+    return (
+        "V and dV/dt along continuous-time runs from ~110 deg off a tumbling reference: the numerical "
+        "derivative against the paper's (20) and against (20) plus the dropped term -F_I^T((J Omega) x omega) "
+        "(log panels floored at 1e-9: V and the residuals reach the integration's round-off there)."
+    )
 
 
 def fig_large_angle(path: Path, la: dict[str, Any]) -> str:
     """Error against time for a range of initial angles, and settle time against initial angle."""
     t = np.array(la["curves"]["t"])
-    fig, axs = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw=dict(left=0.06, right=0.98, top=0.88, bottom=0.11, wspace=0.18))
+    fig, axs = plt.subplots(
+        1, 2, figsize=(13, 4.8), gridspec_kw=dict(left=0.06, right=0.98, top=0.88, bottom=0.11, wspace=0.18)
+    )
     angles = la["angles_deg"]
     cmap = plt.get_cmap("viridis")
     for j, a in enumerate(angles):
@@ -332,7 +424,9 @@ def fig_large_angle(path: Path, la: dict[str, Any]) -> str:
     for i, ls in zip(range(3), ("--", "-.", ":")):
         y = la["curves"]["err_deg"].get(f"180/{i}")
         if y is not None:
-            axs[0].plot(t, _floor(np.array(y)), color="C3", ls=ls, lw=1.2, label=f"180 deg about e_{i + 1} (critical point)")
+            axs[0].plot(
+                t, _floor(np.array(y)), color="C3", ls=ls, lw=1.2, label=f"180 deg about e_{i + 1} (critical point)"
+            )
     axs[0].axhline(la["settle_deg"], color="k", lw=0.8)
     axs[0].set_yscale("log")
     axs[0].set_xlabel("t (s)")
@@ -347,30 +441,50 @@ def fig_large_angle(path: Path, la: dict[str, Any]) -> str:
         axs[1].scatter(xs, ys, marker=mk, s=12, color=col, alpha=0.6, label=f"{v}: random axes")
         xp = [a + (0.6 if v == "corrected" else -0.6) for s, a, i in rows if s is not None and i < 3]
         yp = [s for s, a, i in rows if s is not None and i < 3]
-        axs[1].scatter(xp, yp, marker="D", s=22, facecolors="none", edgecolors="C3" if v == "paper" else "C1",
-                       label=f"{v}: principal axes")  # fmt: skip
+        axs[1].scatter(
+            xp,
+            yp,
+            marker="D",
+            s=22,
+            facecolors="none",
+            edgecolors="C3" if v == "paper" else "C1",
+            label=f"{v}: principal axes",
+        )
     axs[1].set_xlabel("initial attitude error (deg)")
     axs[1].set_ylabel(f"time to stay below {la['settle_deg']:g} deg (s)")
     axs[1].set_title(f"settling time, {la['n_axes']} axes x {len(angles)} angles per variant", fontsize=10)
     axs[1].grid(alpha=0.3)
     axs[1].legend(fontsize=7)
     _finish(fig, path, "Almost-global convergence: initial attitude errors up to 180 deg (batch plant)")
-    return ("Regulation from rest at initial errors up to 180 deg: error curves (left, one random axis; red: exactly "
-            "180 deg about the principal axes, the critical points of <K, I - Q>; floored at 1e-9 deg) and settling "
-            "times of every run (right; the two variants offset by +-0.6 deg for visibility).")
+    return (
+        "Regulation from rest at initial errors up to 180 deg: error curves (left, one random axis; red: exactly "
+        "180 deg about the principal axes, the critical points of <K, I - Q>; floored at 1e-9 deg) and settling "
+        "times of every run (right; the two variants offset by +-0.6 deg for visibility)."
+    )
 
 
 def fig_integrators(path: Path, res: dict[str, Any]) -> str:
     """Energy, momentum and orthogonality drift against time, and the cost per step."""
-    fig, axs = plt.subplots(2, 2, figsize=(12, 7.5), gridspec_kw=dict(left=0.07, right=0.98, top=0.92, bottom=0.08, wspace=0.2, hspace=0.32))
+    fig, axs = plt.subplots(
+        2, 2, figsize=(12, 7.5), gridspec_kw=dict(left=0.07, right=0.98, top=0.92, bottom=0.08, wspace=0.2, hspace=0.32)
+    )
     cols = {"paper": "C0", "lgvi": "C2", "rk4": "C3"}
-    labels = {"paper": "paper's explicit scheme (5.1)", "lgvi": "implicit LGVI (Lee et al.)", "rk4": "RK4 (no projection)"}
+    labels = {
+        "paper": "paper's explicit scheme (5.1)",
+        "lgvi": "implicit LGVI (Lee et al.)",
+        "rk4": "RK4 (no projection)",
+    }
     for name, r in res.items():
         for ax, y in ((axs[0, 0], r.energy), (axs[0, 1], r.momentum), (axs[1, 0], r.ortho)):
             ax.plot(r.t[1:], np.maximum(y[1:], 1e-17), color=cols[name], lw=1.0, label=labels[name])
-    for ax, ttl in zip((axs[0, 0], axs[0, 1], axs[1, 0]), ("relative energy error |E - E0|/E0",
-                                                          "relative spatial momentum error |R J Omega - pi0|/|pi0|",
-                                                          "orthogonality error max|R^T R - I|")):  # fmt: skip
+    for ax, ttl in zip(
+        (axs[0, 0], axs[0, 1], axs[1, 0]),
+        (
+            "relative energy error |E - E0|/E0",
+            "relative spatial momentum error |R J Omega - pi0|/|pi0|",
+            "orthogonality error max|R^T R - I|",
+        ),
+    ):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("t (s)")
@@ -385,20 +499,31 @@ def fig_integrators(path: Path, res: dict[str, Any]) -> str:
     axs[1, 1].set_title("cost per step", fontsize=10)
     axs[1, 1].tick_params(axis="x", labelsize=8)
     _finish(fig, path, "Torque-free tumbling body, Omega0 = (1, 2, 3) rad/s, h = 0.01 s, paper's J")
-    return ("Integrators on a torque-free tumbling body (Omega0 = [1, 2, 3] rad/s, h = 0.01 s): energy, "
-            "spatial angular momentum and orthogonality drift against time (log-log), and cost per step.")
+    return (
+        "Integrators on a torque-free tumbling body (Omega0 = [1, 2, 3] rad/s, h = 0.01 s): energy, "
+        "spatial angular momentum and orthogonality drift against time (log-log), and cost per step."
+    )
 
 
 def fig_px4(path: Path, flights: dict[str, Any], window: float = 10.0) -> str:
     """Geometric PID (both variants) against the PX4-style cascade on paper-helix with D."""
-    styled = [(r, dict(color=COLORS[key], lw=0.9, label=LABELS[key], ls="--" if key == "pid_corrected_dist" else "-"))
-              for key, r in flights.items()]
-    titles = ("attitude error (deg), log", "|omega| (rad/s), log", "position error (m), log",
-              f"|tau| (N m), last {window:g} s")
-    _flight_comparison(path, styled, titles,
-                       "Geometric PID against the PX4-style cascade (same plant, reference, disturbance)", window)
-    return ("Geometric PID (paper and corrected variants) against the PX4-style cascade (quaternion attitude P, "
-            "body-rate PID, PX4 default gains) on paper-helix with D.")
+    styled = [
+        (r, dict(color=COLORS[key], lw=0.9, label=LABELS[key], ls="--" if key == "pid_corrected_dist" else "-"))
+        for key, r in flights.items()
+    ]
+    titles = (
+        "attitude error (deg), log",
+        "|omega| (rad/s), log",
+        "position error (m), log",
+        f"|tau| (N m), last {window:g} s",
+    )
+    _flight_comparison(
+        path, styled, titles, "Geometric PID against the PX4-style cascade (same plant, reference, disturbance)", window
+    )
+    return (
+        "Geometric PID (paper and corrected variants) against the PX4-style cascade (quaternion attitude P, "
+        "body-rate PID, PX4 default gains) on paper-helix with D."
+    )
 
 
 def check_png(path: Path) -> tuple[int, int]:

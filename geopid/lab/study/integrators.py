@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,7 +61,9 @@ class RigidBodyRK4:
             raise ValueError(f"inertia: expected 3 positive principal moments (kg m^2), got {inertia!r}")
         self.j = tuple(float(x) for x in j)
 
-    def _f(self, r: Sequence[float], w: Sequence[float], tau: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, float, float]]:
+    def _f(
+        self, r: Sequence[float], w: Sequence[float], tau: Sequence[float]
+    ) -> tuple[tuple[float, ...], tuple[float, float, float]]:
         """Vector field: ``(R Omega^ as 9 entries, dOmega/dt)``."""
         j0, j1, j2 = self.j
         w0, w1, w2 = w
@@ -73,8 +76,9 @@ class RigidBodyRK4:
         dw = ((h1 * w2 - h2 * w1 + tau[0]) / j0, (h2 * w0 - h0 * w2 + tau[1]) / j1, (h0 * w1 - h1 * w0 + tau[2]) / j2)
         return tuple(dr), dw
 
-    def step_floats(self, r: Sequence[float], w: Sequence[float], tau: Sequence[float],
-                    h: float) -> tuple[tuple[float, ...], tuple[float, float, float]]:  # fmt: skip
+    def step_floats(
+        self, r: Sequence[float], w: Sequence[float], tau: Sequence[float], h: float
+    ) -> tuple[tuple[float, ...], tuple[float, float, float]]:
         """One RK4 step: ``r`` 9 row-major entries of ``R``, ``w`` Omega (rad/s), ``tau`` (N m), ``h`` (s)."""
         f = self._f
         k1r, k1w = f(r, w, tau)
@@ -117,8 +121,14 @@ def _invariants(r: Sequence[float], w: Sequence[float], j: Sequence[float]) -> t
     return 0.5 * float(np.dot(w, jw)), R @ jw, float(np.max(np.abs(R.T @ R - np.eye(3))))
 
 
-def drift_run(integrator: Any, T: float, h: float = 0.01, omega0: Sequence[float] = OMEGA0,
-              inertia: Sequence[float] = J_PAPER, every: int = 10) -> DriftResult:  # fmt: skip
+def drift_run(
+    integrator: Any,
+    T: float,
+    h: float = 0.01,
+    omega0: Sequence[float] = OMEGA0,
+    inertia: Sequence[float] = J_PAPER,
+    every: int = 10,
+) -> DriftResult:
     """Integrate the torque-free body for ``T`` s at step ``h``; see the module docstring."""
     r: Sequence[float] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
     w: Sequence[float] = tuple(float(x) for x in omega0)
@@ -139,8 +149,9 @@ def drift_run(integrator: Any, T: float, h: float = 0.01, omega0: Sequence[float
     return DriftResult(integrator.name, np.array(ts), np.array(es), np.array(ps), np.array(os_), cost)
 
 
-def time_per_step(integrator: Any, h: float = 0.01, omega0: Sequence[float] = OMEGA0, n: int = 2000,
-                  repeats: int = 3) -> float:  # fmt: skip
+def time_per_step(
+    integrator: Any, h: float = 0.01, omega0: Sequence[float] = OMEGA0, n: int = 2000, repeats: int = 3
+) -> float:
     """Microseconds per ``step_floats`` call (best of ``repeats`` runs of ``n`` steps)."""
     best = math.inf
     for _ in range(repeats):

@@ -28,8 +28,9 @@ the sign flipped (so a sign error would show).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -86,11 +87,17 @@ def _stencil(y: Array, h: float) -> Array:
     return d
 
 
-def continuous_run(variant: str, gains: Any, J: Array, T: float = 4.0, h: float = 2e-3,
-                   reference: TumblingAttitude | None = None,
-                   disturbance: Callable[[float], Array] | None = None,
-                   initial_error: Sequence[float] = (1.2, -1.0, 1.1),
-                   initial_rate_error: Sequence[float] = (1.5, -2.0, 1.0)) -> LyapunovRun:  # fmt: skip
+def continuous_run(
+    variant: str,
+    gains: Any,
+    J: Array,
+    T: float = 4.0,
+    h: float = 2e-3,
+    reference: TumblingAttitude | None = None,
+    disturbance: Callable[[float], Array] | None = None,
+    initial_error: Sequence[float] = (1.2, -1.0, 1.1),
+    initial_rate_error: Sequence[float] = (1.5, -2.0, 1.0),
+) -> LyapunovRun:
     """RK4 run of the continuous closed loop (module docstring) and ``V`` along it.
 
     Args:
@@ -126,9 +133,18 @@ def continuous_run(variant: str, gains: Any, J: Array, T: float = 4.0, h: float 
         vp = lyap.vdot_paper(w, F, gains.k_D, gains.k_I) + (lyap.disturbance_term(w, F, D) if D is not None else 0.0)
         vc = lyap.vdot_true(variant, Om, w, F, J, gains.k_D, gains.k_I, D=D)
         cosang = max(-1.0, min(1.0, 0.5 * (np.trace(Q) - 1.0)))
-        rows.append((t, lyap.lyapunov_V(Q, w, F, J, gains.k_P, gains.K), vp, vc, lyap.dropped_term(Om, w, F, J),
-                     math.degrees(math.acos(cosang)), lyap.attitude_potential(Q, gains.K),
-                     float(w @ lyap.s_k(Q, gains.K))))  # fmt: skip
+        rows.append(
+            (
+                t,
+                lyap.lyapunov_V(Q, w, F, J, gains.k_P, gains.K),
+                vp,
+                vc,
+                lyap.dropped_term(Om, w, F, J),
+                math.degrees(math.acos(cosang)),
+                lyap.attitude_potential(Q, gains.K),
+                float(w @ lyap.s_k(Q, gains.K)),
+            )
+        )
         if k == n:
             break
         k1 = rhs(t, y)
@@ -137,8 +153,20 @@ def continuous_run(variant: str, gains: Any, J: Array, T: float = 4.0, h: float 
         k4 = rhs(t + h, y + h * k3)
         y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     a = np.array(rows)
-    return LyapunovRun(variant, disturbance is not None, a[:, 0], a[:, 1], _stencil(a[:, 1], h), a[:, 2], a[:, 3], a[:, 4],
-                       a[:, 5], a[:, 6], a[:, 7], _stencil(a[:, 6], h))  # fmt: skip
+    return LyapunovRun(
+        variant,
+        disturbance is not None,
+        a[:, 0],
+        a[:, 1],
+        _stencil(a[:, 1], h),
+        a[:, 2],
+        a[:, 3],
+        a[:, 4],
+        a[:, 5],
+        a[:, 6],
+        a[:, 7],
+        _stencil(a[:, 6], h),
+    )
 
 
 def residuals(run: LyapunovRun) -> dict[str, float]:
@@ -173,12 +201,21 @@ def lemma1_check(run: LyapunovRun) -> dict[str, float]:
     ok = np.isfinite(run.potential_dot_num)
     num, rhs = run.potential_dot_num[ok], run.lemma_rhs[ok]
     scale = float(np.max(np.abs(rhs)))
-    return {"rel_err": float(np.max(np.abs(num - rhs))) / scale,
-            "rel_err_sign_flipped": float(np.max(np.abs(num + rhs))) / scale, "scale": scale}  # fmt: skip
+    return {
+        "rel_err": float(np.max(np.abs(num - rhs))) / scale,
+        "rel_err_sign_flipped": float(np.max(np.abs(num + rhs))) / scale,
+        "scale": scale,
+    }
 
 
-def flight_vdot(result: Any, gains: Any, J: Array, variant: str, disturbance: Callable[[float], Array] | None,
-                t_max: float | None = None) -> dict[str, Any]:  # fmt: skip
+def flight_vdot(
+    result: Any,
+    gains: Any,
+    J: Array,
+    variant: str,
+    disturbance: Callable[[float], Array] | None,
+    t_max: float | None = None,
+) -> dict[str, Any]:
     """``V`` along a recorded offline flight (``geopid.lab.offline.FlightResult``, control at every physics step).
 
     ``F_I`` at step ``k`` is the one the torque of step ``k`` used: the record
@@ -199,7 +236,9 @@ def flight_vdot(result: Any, gains: Any, J: Array, variant: str, disturbance: Ca
         w = result.omega_err_vec[k]
         D = disturbance(result.t[k]) if disturbance is not None else None
         V[k] = lyap.lyapunov_V(Q, w, F[k], J, gains.k_P, gains.K)
-        vp[k] = lyap.vdot_paper(w, F[k], gains.k_D, gains.k_I) + (lyap.disturbance_term(w, F[k], D) if D is not None else 0.0)
+        vp[k] = lyap.vdot_paper(w, F[k], gains.k_D, gains.k_I) + (
+            lyap.disturbance_term(w, F[k], D) if D is not None else 0.0
+        )
         vc[k] = lyap.vdot_true(variant, result.omega[k], w, F[k], J, gains.k_D, gains.k_I, D=D)
         dropped[k] = lyap.dropped_term(result.omega[k], w, F[k], J)
     h = result.physics_dt
@@ -210,6 +249,13 @@ def flight_vdot(result: Any, gains: Any, J: Array, variant: str, disturbance: Ca
     scale = float(np.max(np.abs(num[ok])))
     rp = float(np.max(np.abs(num[ok] - vp[ok])))
     rc = float(np.max(np.abs(num[ok] - vc[ok])))
-    return {"max_dropped_term": float(np.max(np.abs(dropped[ok]))), "max_resid_paper_formula": rp, "max_resid_corrected_formula": rc, "rel_resid_paper_formula": rp / scale,
-            "rel_resid_corrected_formula": rc / scale, "scale": scale, "t_max": float(result.t[n - 1]),
-            "series": {"t": result.t[:n], "V": V, "vdot_num": num, "vdot_paper": vp, "vdot_corrected": vc}}  # fmt: skip
+    return {
+        "max_dropped_term": float(np.max(np.abs(dropped[ok]))),
+        "max_resid_paper_formula": rp,
+        "max_resid_corrected_formula": rc,
+        "rel_resid_paper_formula": rp / scale,
+        "rel_resid_corrected_formula": rc / scale,
+        "scale": scale,
+        "t_max": float(result.t[n - 1]),
+        "series": {"t": result.t[:n], "V": V, "vdot_num": num, "vdot_paper": vp, "vdot_corrected": vc},
+    }

@@ -23,18 +23,18 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from companion.control.attitude_reference import TumblingAttitude
+from geopid.lab.study.batch_pid import BatchGeometricPID
+from geopid.so3 import exp, exp_batch
 from mixer import Airframe
 from sim_bridge.plant.batch import BatchQuadrotor, BatchState
-from geopid.so3 import exp, exp_batch
-
-from geopid.lab.study.batch_pid import BatchGeometricPID
 
 Array = NDArray[np.float64]
 
@@ -113,10 +113,20 @@ def _angle_deg(Q: Array) -> Array:
     return np.degrees(np.arctan2(np.linalg.norm(sv, axis=1), tr))
 
 
-def simulate_attitude_batch(airframe: Airframe, ctrl: BatchGeometricPID,
-                            reference: Callable[[float], tuple[Array, Array, Array]], R0: Array, Omega0: Array,
-                            h: float, T: float, *, integrator: str = "paper", settle_deg: float = 1.0,
-                            last_window: float = 2.0, record_every: int = 1) -> BatchRun:  # fmt: skip
+def simulate_attitude_batch(
+    airframe: Airframe,
+    ctrl: BatchGeometricPID,
+    reference: Callable[[float], tuple[Array, Array, Array]],
+    R0: Array,
+    Omega0: Array,
+    h: float,
+    T: float,
+    *,
+    integrator: str = "paper",
+    settle_deg: float = 1.0,
+    last_window: float = 2.0,
+    record_every: int = 1,
+) -> BatchRun:
     """Fly N attitude loops on the batch plant for ``T`` s at step ``h`` (control = physics step).
 
     Args:
@@ -127,10 +137,10 @@ def simulate_attitude_batch(airframe: Airframe, ctrl: BatchGeometricPID,
     import time
 
     n = ctrl.n
-    plant = BatchQuadrotor(airframe, n, integrator=integrator, motor_time_constant=0.0, disturbance=None,
-                           ground=False)  # fmt: skip
-    s = BatchState(0.0, np.tile([0.0, 0.0, -100.0], (n, 1)), np.zeros((n, 3)), R0, Omega0,
-                   np.zeros((n, plant.n_rotors)))  # fmt: skip
+    plant = BatchQuadrotor(airframe, n, integrator=integrator, motor_time_constant=0.0, disturbance=None, ground=False)
+    s = BatchState(
+        0.0, np.tile([0.0, 0.0, -100.0], (n, 1)), np.zeros((n, 3)), R0, Omega0, np.zeros((n, plant.n_rotors))
+    )
     thrust = np.full(n, airframe.weight)
     steps = int(round(T / h))
     alive = np.ones(n, dtype=bool)
@@ -175,8 +185,12 @@ def progress(msg: str) -> None:
 # --------------------------------------------------------------------------
 
 
-def freq_sweep(freqs: Sequence[float], duration: float | None = None, window: float | None = None,
-               report: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+def freq_sweep(
+    freqs: Sequence[float],
+    duration: float | None = None,
+    window: float | None = None,
+    report: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """PID (paper variant) and PD on paper-helix with the disturbance's ``omega`` (rad/s) swept.
 
     Two disturbance families: ``"full"`` (ARCHITECTURE.md section 8's ``D(t)`` with only ``omega``
@@ -196,8 +210,9 @@ def freq_sweep(freqs: Sequence[float], duration: float | None = None, window: fl
         extra += (f"metrics_window={window}",)
     out: dict[str, Any] = {"freqs": [float(f) for f in freqs], "families": {}}
     for fam, fov in fams.items():
-        rows: dict[str, list[float]] = {k: [] for k in ("pid_att", "pd_att", "pid_omega", "pd_omega", "pid_pos",
-                                                        "pd_pos", "pid_tau", "pd_tau")}  # fmt: skip
+        rows: dict[str, list[float]] = {
+            k: [] for k in ("pid_att", "pd_att", "pid_omega", "pd_omega", "pid_pos", "pd_pos", "pid_tau", "pd_tau")
+        }
         for f in freqs:
             for law, lov in laws.items():
                 sc = load_scenario("paper-helix", lov + fov + extra + (f"disturbance.omega={float(f)!r}",))
@@ -207,8 +222,10 @@ def freq_sweep(freqs: Sequence[float], duration: float | None = None, window: fl
                 rows[f"{law}_pos"].append(m["pos_rms_m"])
                 rows[f"{law}_tau"].append(m["tau_mean"])
             if report:
-                report(f"    freq sweep {fam}: omega_D = {f:.3g} rad/s: PID/PD attitude RMS "
-                       f"{rows['pid_att'][-1] / rows['pd_att'][-1]:.3f}")  # fmt: skip
+                report(
+                    f"    freq sweep {fam}: omega_D = {f:.3g} rad/s: PID/PD attitude RMS "
+                    f"{rows['pid_att'][-1] / rows['pd_att'][-1]:.3f}"
+                )
         for q in ("att", "omega", "pos", "tau"):
             rows[f"{q}_ratio"] = [a / b for a, b in zip(rows[f"pid_{q}"], rows[f"pd_{q}"])]
         out["families"][fam] = rows
@@ -248,8 +265,13 @@ def lyapunov_bound_rate(template: TumblingAttitude, J: Array, k_I: float, k_DI: 
     return float(ws[above[0]]) if above.size else math.inf
 
 
-def spin_sweep(airframe: Airframe, rates: Sequence[float], steps: Sequence[float], T: float,
-               report: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+def spin_sweep(
+    airframe: Airframe,
+    rates: Sequence[float],
+    steps: Sequence[float],
+    T: float,
+    report: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Both variants x :data:`SPIN_GAINS` x ``rates`` (rad/s) tracking a tumble, at each plant/control step in ``steps``.
 
     Each vehicle starts :data:`SPIN_INITIAL_DEG` off the reference with
@@ -259,9 +281,13 @@ def spin_sweep(airframe: Airframe, rates: Sequence[float], steps: Sequence[float
     holds over the sweep) and the largest rate below it that holds.
     """
     J = airframe.inertia
-    template = TumblingAttitude(spin_axis=SPIN_TEMPLATE["spin_axis"], spin_rate=1.0,
-                                nod_axis=SPIN_TEMPLATE["nod_axis"], nod_amplitude=SPIN_TEMPLATE["nod_amplitude"],
-                                nod_rate=SPIN_TEMPLATE["nod_rate"])  # fmt: skip
+    template = TumblingAttitude(
+        spin_axis=SPIN_TEMPLATE["spin_axis"],
+        spin_rate=1.0,
+        nod_axis=SPIN_TEMPLATE["nod_axis"],
+        nod_amplitude=SPIN_TEMPLATE["nod_amplitude"],
+        nod_rate=SPIN_TEMPLATE["nod_rate"],
+    )
     combos = [(g, v, float(w)) for g in SPIN_GAINS for v in ("paper", "corrected") for w in rates]
     n = len(combos)
     kp, kd, ki = (np.array([SPIN_GAINS[g][i] for g, _, _ in combos]) for i in range(3))
@@ -272,16 +298,20 @@ def spin_sweep(airframe: Airframe, rates: Sequence[float], steps: Sequence[float
     Rd0, Od0, _ = ref.sample(0.0)
     R0 = Rd0 @ E
     Om0 = np.einsum("ji,nj->ni", E, Od0)  # Q^T Omega_d: omega(0) = 0
-    out: dict[str, Any] = {"rates": [float(w) for w in rates], "T": T, "lost_deg": SPIN_LOST_DEG,
-                           "initial_deg": SPIN_INITIAL_DEG, "gains": {g: dict(zip(("k_P", "k_D", "k_I"), v))
-                                                                     for g, v in SPIN_GAINS.items()},
-                           "bound_rate": {g: lyapunov_bound_rate(template, J, v[2], v[1] - v[2])
-                                          for g, v in SPIN_GAINS.items()},
-                           "by_step": {}}  # fmt: skip
+    out: dict[str, Any] = {
+        "rates": [float(w) for w in rates],
+        "T": T,
+        "lost_deg": SPIN_LOST_DEG,
+        "initial_deg": SPIN_INITIAL_DEG,
+        "gains": {g: dict(zip(("k_P", "k_D", "k_I"), v)) for g, v in SPIN_GAINS.items()},
+        "bound_rate": {g: lyapunov_bound_rate(template, J, v[2], v[1] - v[2]) for g, v in SPIN_GAINS.items()},
+        "by_step": {},
+    }
     for h in steps:
         ctrl = BatchGeometricPID(J, n, SPIN_K, kp, kd, ki, np.array([v == "corrected" for _, v, _ in combos]))
-        run = simulate_attitude_batch(airframe, ctrl, ref.sample, R0, Om0, float(h), T,
-                                      record_every=max(1, int(round(0.05 / h))))  # fmt: skip
+        run = simulate_attitude_batch(
+            airframe, ctrl, ref.sample, R0, Om0, float(h), T, record_every=max(1, int(round(0.05 / h)))
+        )
         res: dict[str, Any] = {}
         for g in SPIN_GAINS:
             for v in ("paper", "corrected"):
@@ -292,8 +322,13 @@ def spin_sweep(airframe: Airframe, rates: Sequence[float], steps: Sequence[float
                 fail = np.flatnonzero(~holds)
                 crit = float(rates[fail[0]]) if fail.size else None
                 ok_below = [float(rates[i]) for i in range(fail[0] if fail.size else len(rates)) if holds[i]]
-                res[f"{g}/{v}"] = {"max_last_deg": ml.tolist(), "lost": lost.tolist(), "holds": holds.tolist(),
-                                   "critical_rate": crit, "holds_up_to": ok_below[-1] if ok_below else None}  # fmt: skip
+                res[f"{g}/{v}"] = {
+                    "max_last_deg": ml.tolist(),
+                    "lost": lost.tolist(),
+                    "holds": holds.tolist(),
+                    "critical_rate": crit,
+                    "holds_up_to": ok_below[-1] if ok_below else None,
+                }
         key = f"h={float(h):g}"
         out["by_step"][key] = {"h": float(h), "results": res, "wall_s": run.wall}
         if report:
@@ -307,9 +342,17 @@ def spin_sweep(airframe: Airframe, rates: Sequence[float], steps: Sequence[float
 # --------------------------------------------------------------------------
 
 
-def large_angle_sweep(airframe: Airframe, gains: Any, angles_deg: Sequence[float], n_random_axes: int, T: float,
-                      h: float = 0.01, seed: int = 180, settle_deg: float = 1.0,
-                      report: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+def large_angle_sweep(
+    airframe: Airframe,
+    gains: Any,
+    angles_deg: Sequence[float],
+    n_random_axes: int,
+    T: float,
+    h: float = 0.01,
+    seed: int = 180,
+    settle_deg: float = 1.0,
+    report: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Regulation to ``R_d = I`` from rest at every angle about the 3 principal axes and ``n_random_axes`` random ones.
 
     Both variants, the scenario's gains, no disturbance, ``h`` the paper's step.
@@ -324,14 +367,38 @@ def large_angle_sweep(airframe: Airframe, gains: Any, angles_deg: Sequence[float
     combos = [(v, float(a), i) for v in ("paper", "corrected") for a in angles_deg for i in range(len(axes))]
     n = len(combos)
     R0 = exp_batch(np.stack([axes[i] * math.radians(a) for _, a, i in combos]))
-    ctrl = BatchGeometricPID(airframe.inertia, n, gains.K, gains.k_P, gains.k_D, gains.k_I,
-                             np.array([v == "corrected" for v, _, _ in combos]))  # fmt: skip
+    ctrl = BatchGeometricPID(
+        airframe.inertia,
+        n,
+        gains.K,
+        gains.k_P,
+        gains.k_D,
+        gains.k_I,
+        np.array([v == "corrected" for v, _, _ in combos]),
+    )
     eye, zero = np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3))
-    run = simulate_attitude_batch(airframe, ctrl, lambda t: (eye, zero, zero), R0, zero, h, T,
-                                  settle_deg=settle_deg, record_every=max(1, int(round(0.02 / h))))  # fmt: skip
-    out: dict[str, Any] = {"angles_deg": [float(a) for a in angles_deg], "n_axes": int(len(axes)),
-                           "n_random_axes": int(n_random_axes), "T": T, "h": h, "settle_deg": settle_deg,
-                           "n_runs": n, "variants": {}, "wall_s": run.wall}  # fmt: skip
+    run = simulate_attitude_batch(
+        airframe,
+        ctrl,
+        lambda t: (eye, zero, zero),
+        R0,
+        zero,
+        h,
+        T,
+        settle_deg=settle_deg,
+        record_every=max(1, int(round(0.02 / h))),
+    )
+    out: dict[str, Any] = {
+        "angles_deg": [float(a) for a in angles_deg],
+        "n_axes": len(axes),
+        "n_random_axes": int(n_random_axes),
+        "T": T,
+        "h": h,
+        "settle_deg": settle_deg,
+        "n_runs": n,
+        "variants": {},
+        "wall_s": run.wall,
+    }
     for v in ("paper", "corrected"):
         per: list[dict[str, Any]] = []
         for a in angles_deg:
@@ -339,34 +406,52 @@ def large_angle_sweep(airframe: Airframe, gains: Any, angles_deg: Sequence[float
             st = run.settle_time[idx]
             conv = np.isfinite(st)
             generic = [k for k in range(len(idx)) if not (k < 3 and float(a) == 180.0)]
-            per.append({"angle_deg": float(a), "n": len(idx), "converged": int(conv.sum()),
-                        "settle_max_s": float(st[conv].max()) if conv.any() else None,
-                        "settle_median_s": float(np.median(st[conv])) if conv.any() else None,
-                        "generic_converged": int(conv[generic].sum()), "generic_n": len(generic),
-                        "generic_settle_max_s": float(np.max(st[generic][conv[generic]])) if conv[generic].any() else None,
-                        "principal_settle_s": [None if not math.isfinite(x) else float(x) for x in st[:3]]})  # fmt: skip
+            per.append(
+                {
+                    "angle_deg": float(a),
+                    "n": len(idx),
+                    "converged": int(conv.sum()),
+                    "settle_max_s": float(st[conv].max()) if conv.any() else None,
+                    "settle_median_s": float(np.median(st[conv])) if conv.any() else None,
+                    "generic_converged": int(conv[generic].sum()),
+                    "generic_n": len(generic),
+                    "generic_settle_max_s": float(np.max(st[generic][conv[generic]])) if conv[generic].any() else None,
+                    "principal_settle_s": [None if not math.isfinite(x) else float(x) for x in st[:3]],
+                }
+            )
         tot = sum(p["n"] for p in per)
         convd = sum(p["converged"] for p in per)
         gen = [p for p in per]
         out["variants"][v] = {
-            "per_angle": per, "total": tot, "converged": convd,
-            "generic_total": sum(p["generic_n"] for p in gen), "generic_converged": sum(p["generic_converged"] for p in gen),
+            "per_angle": per,
+            "total": tot,
+            "converged": convd,
+            "generic_total": sum(p["generic_n"] for p in gen),
+            "generic_converged": sum(p["generic_converged"] for p in gen),
             "settle_max_generic_s": max((p["generic_settle_max_s"] or 0.0) for p in gen),
             "critical_180_settle_s": next((p["principal_settle_s"] for p in per if p["angle_deg"] == 180.0), None),
-        }  # fmt: skip
+        }
     # curves for the figure: the corrected variant, random axis 0 and the 3 principal axes, every angle
     curves = {}
     for k, (v, a, i) in enumerate(combos):
         if v == "corrected" and i in (0, 1, 2, 3):
             curves[f"{a:g}/{i}"] = run.err_deg[k].tolist()
     out["curves"] = {"t": run.t.tolist(), "err_deg": curves}
-    out["settle_all"] = {v: [[None if not math.isfinite(run.settle_time[k]) else float(run.settle_time[k]), a, i]
-                             for k, (vv, a, i) in enumerate(combos) if vv == v] for v in ("paper", "corrected")}  # fmt: skip
+    out["settle_all"] = {
+        v: [
+            [None if not math.isfinite(run.settle_time[k]) else float(run.settle_time[k]), a, i]
+            for k, (vv, a, i) in enumerate(combos)
+            if vv == v
+        ]
+        for v in ("paper", "corrected")
+    }
     if report:
         for v in ("paper", "corrected"):
             d = out["variants"][v]
-            report(f"    large angle {v}: {d['converged']}/{d['total']} converged within {T:g} s "
-                   f"({n} vehicles, {run.wall:.1f} s)")  # fmt: skip
+            report(
+                f"    large angle {v}: {d['converged']}/{d['total']} converged within {T:g} s "
+                f"({n} vehicles, {run.wall:.1f} s)"
+            )
     return out
 
 
@@ -385,8 +470,17 @@ def freq_summary(fs: dict[str, Any], paper_omega: float = math.pi) -> dict[str, 
                 cross = math.exp(x)
                 break
         ip = int(np.argmin(np.abs(np.log(f / paper_omega))))
-        out[fam] = {"min_ratio": float(r.min()), "min_freq": float(f[int(np.argmin(r))]), "max_ratio": float(r.max()),
-                    "max_freq": float(f[int(np.argmax(r))]), "ratio_at_paper": float(r[ip]), "paper_freq": float(f[ip]),
-                    "first_freq": float(f[0]), "ratio_first": float(r[0]), "last_freq": float(f[-1]),
-                    "ratio_last": float(r[-1]), "crossing_freq": cross}  # fmt: skip
+        out[fam] = {
+            "min_ratio": float(r.min()),
+            "min_freq": float(f[int(np.argmin(r))]),
+            "max_ratio": float(r.max()),
+            "max_freq": float(f[int(np.argmax(r))]),
+            "ratio_at_paper": float(r[ip]),
+            "paper_freq": float(f[ip]),
+            "first_freq": float(f[0]),
+            "ratio_first": float(r[0]),
+            "last_freq": float(f[-1]),
+            "ratio_last": float(r[-1]),
+            "crossing_freq": cross,
+        }
     return out

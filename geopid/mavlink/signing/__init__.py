@@ -36,7 +36,23 @@ from geopid.mavlink.signing.verify import (
 )
 
 __all__ = [
-    "DEFAULT_ALLOW_UNSIGNED", "FORMAT_HELP", "FrameInfo", "KeyFileError", "RateLimit", "SigningCounters",
-    "SigningKey", "Verdict", "Verifier", "configure_sender", "frame_info", "key_from_passphrase", "load_key",
-    "parse_key", "random_key", "refresh_timestamp", "signature_of", "timestamp_now", "write_key",
+    "DEFAULT_ALLOW_UNSIGNED",
+    "FORMAT_HELP",
+    "FrameInfo",
+    "KeyFileError",
+    "RateLimit",
+    "SigningCounters",
+    "SigningKey",
+    "Verdict",
+    "Verifier",
+    "configure_sender",
+    "frame_info",
+    "key_from_passphrase",
+    "load_key",
+    "parse_key",
+    "random_key",
+    "refresh_timestamp",
+    "signature_of",
+    "timestamp_now",
+    "write_key",
 ]

@@ -95,8 +95,10 @@ def parse_key(data: bytes, source: str = "<data>") -> SigningKey:
     else:
         secret = _parse_hex(data, source)
     if secret == bytes(KEY_LEN):
-        raise KeyFileError(f"{source}: the all-zero key means 'signing disabled' in MAVLink; use a real key "
-                           "('python -m geopid.mavlink.signing keygen PATH')")
+        raise KeyFileError(
+            f"{source}: the all-zero key means 'signing disabled' in MAVLink; use a real key "
+            "('python -m geopid.mavlink.signing keygen PATH')"
+        )
     return SigningKey(secret, source, timestamp)
 
 
@@ -112,7 +114,9 @@ def _parse_hex(data: bytes, source: str) -> bytes:
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
-        raise KeyFileError(f"{source}: not a MAVLink signing key file ({len(data)} bytes of binary); {FORMAT_HELP}") from None
+        raise KeyFileError(
+            f"{source}: not a MAVLink signing key file ({len(data)} bytes of binary); {FORMAT_HELP}"
+        ) from None
     lines = [ln.strip() for ln in text.splitlines()]
     lines = [ln for ln in lines if ln and not ln.startswith("#")]
     if len(lines) != 1:

@@ -81,13 +81,21 @@ class SigningCounters:
         return self.unsigned + self.bad_signature + self.replayed
 
     def as_dict(self) -> dict[str, int]:
-        return {"accepted": self.accepted, "unsigned_allowed": self.unsigned_allowed, "rejected": self.rejected,
-                "unsigned": self.unsigned, "bad_signature": self.bad_signature, "replayed": self.replayed}
+        return {
+            "accepted": self.accepted,
+            "unsigned_allowed": self.unsigned_allowed,
+            "rejected": self.rejected,
+            "unsigned": self.unsigned,
+            "bad_signature": self.bad_signature,
+            "replayed": self.replayed,
+        }
 
     def describe(self) -> str:
         """``"3 rejected (2 unsigned, 1 bad signature, 0 replayed)"``."""
-        return (f"{self.rejected} rejected ({self.unsigned} unsigned, {self.bad_signature} bad signature, "
-                f"{self.replayed} replayed)")
+        return (
+            f"{self.rejected} rejected ({self.unsigned} unsigned, {self.bad_signature} bad signature, "
+            f"{self.replayed} replayed)"
+        )
 
 
 @dataclass(frozen=True)
@@ -130,8 +138,12 @@ class Verifier:
         wall: Unix-time clock for our own timestamp (tests pass their own).
     """
 
-    def __init__(self, key: SigningKey, allow_unsigned: Collection[int] = DEFAULT_ALLOW_UNSIGNED,
-                 wall: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        key: SigningKey,
+        allow_unsigned: Collection[int] = DEFAULT_ALLOW_UNSIGNED,
+        wall: Callable[[], float] = time.time,
+    ) -> None:
         self.key = key
         self.allow_unsigned = frozenset(int(i) for i in allow_unsigned)
         self.wall = wall

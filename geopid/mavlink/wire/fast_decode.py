@@ -86,7 +86,7 @@ class FastDecoder:
         ValueError: ``cls`` has ``char`` fields (left to pymavlink, module docstring).
     """
 
-    __slots__ = ("cls", "msg_id", "crc_extra", "size", "_unpack", "_fields", "_reorder")
+    __slots__ = ("_fields", "_reorder", "_unpack", "cls", "crc_extra", "msg_id", "size")
 
     def __init__(self, cls: MessageType) -> None:
         if any(t == "char" for t in getattr(cls, "fieldtypes", ())):

@@ -46,8 +46,9 @@ class Rig:
         self.client = _sock()
         self.server = _sock()
         server_bind = ("127.0.0.1", _free_port())
-        self.proxy = FaultProxy(server_bind, self.client.getsockname(), self.server.getsockname(),
-                                up=up, down=down, seed=seed).start()  # fmt: skip
+        self.proxy = FaultProxy(
+            server_bind, self.client.getsockname(), self.server.getsockname(), up=up, down=down, seed=seed
+        ).start()
         self.server_bind = server_bind
 
     def close(self) -> None:
@@ -75,7 +76,7 @@ class Rig:
         while time.monotonic() < deadline:
             try:
                 data, _ = sock.recvfrom(65535)
-            except socket.timeout:
+            except TimeoutError:
                 break
             out.append((struct.unpack("<I", data[:4])[0], time.monotonic(), data))
         return out
@@ -168,7 +169,7 @@ def test_reordering_duplication_corruption(rig_factory) -> None:
     assert st_["duplicated"] > 20 and st_["reordered"] > 50 and st_["corrupted"] > 20
     # Corruption flips exactly one bit (of the header or the payload).
     flips = 0
-    for seq, _, data in got:
+    for _seq, _, data in got:
         if data[4:] != payload:
             diff = [a ^ b for a, b in zip(data[4:], payload)]
             assert sum(bin(x).count("1") for x in diff) == 1
@@ -223,8 +224,14 @@ def test_burst_loss_has_the_configured_rate_and_burst_length() -> None:
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
-@given(loss=st.floats(0, 1), lat=st.floats(0, 100), jit=st.floats(0, 50), reo=st.floats(0, 1),
-       dup=st.floats(0, 1), n=st.integers(1, 60))
+@given(
+    loss=st.floats(0, 1),
+    lat=st.floats(0, 100),
+    jit=st.floats(0, 50),
+    reo=st.floats(0, 1),
+    dup=st.floats(0, 1),
+    n=st.integers(1, 60),
+)
 def test_plan_invariants(loss: float, lat: float, jit: float, reo: float, dup: float, n: int) -> None:
     d = _Direction(LinkFaults(loss=loss, latency_ms=lat, jitter_ms=jit, reorder=reo, duplicate=dup), seed=0)
     last_fifo = -1.0
@@ -252,8 +259,7 @@ def test_plan_invariants(loss: float, lat: float, jit: float, reo: float, dup: f
 
 
 def test_bad_configuration_is_refused() -> None:
-    for kw in ({"loss": 1.5}, {"latency_ms": -1.0}, {"jitter_ms": float("nan")}, {"burst": 0.0},
-               {"duplicate": -0.1}):  # fmt: skip
+    for kw in ({"loss": 1.5}, {"latency_ms": -1.0}, {"jitter_ms": float("nan")}, {"burst": 0.0}, {"duplicate": -0.1}):
         with pytest.raises(ValueError):
             LinkFaults(**kw)
     assert parse_address("127.0.0.1:14540") == ("127.0.0.1", 14540)
@@ -267,12 +273,28 @@ def test_cli_forwards_and_prints_counters(tmp_path: Path) -> None:
     server_port = _free_port()
     stats = tmp_path / "stats.json"
     proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "scripts" / "udp_fault_proxy.py"), "--server-bind", f"127.0.0.1:{server_port}",
-         "--server-peer", f"127.0.0.1:{server.getsockname()[1]}", "--client-peer",
-         f"127.0.0.1:{client.getsockname()[1]}", "--up-loss", "0.5", "--seed", "2", "--duration", "3",
-         "--stats", str(stats)],
-        stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )  # fmt: skip
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "udp_fault_proxy.py"),
+            "--server-bind",
+            f"127.0.0.1:{server_port}",
+            "--server-peer",
+            f"127.0.0.1:{server.getsockname()[1]}",
+            "--client-peer",
+            f"127.0.0.1:{client.getsockname()[1]}",
+            "--up-loss",
+            "0.5",
+            "--seed",
+            "2",
+            "--duration",
+            "3",
+            "--stats",
+            str(stats),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     try:
         assert proc.stdout is not None
         proc.stdout.readline()

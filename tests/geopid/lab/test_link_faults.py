@@ -62,8 +62,9 @@ def test_proxy_is_transparent_in_lockstep(sitl_vehicle, sitl_companion, sitl_ins
 
 
 def test_lockstep_completes_with_loss_both_ways(sitl_instance, tmp_path: Path, record_property) -> None:
-    clean = fly_through_proxy(FlightSpec(mode="motors", duration=3.0, lockstep=True), tmp_path / "clean",
-                              instance=sitl_instance)  # fmt: skip
+    clean = fly_through_proxy(
+        FlightSpec(mode="motors", duration=3.0, lockstep=True), tmp_path / "clean", instance=sitl_instance
+    )
     spec = FlightSpec(mode="motors", loss=0.01, duration=3.0, lockstep=True, seed=4)
     rec = fly_through_proxy(spec, tmp_path / "lossy", instance=sitl_instance, timeout=240.0)
     assert clean["ok"] and rec["ok"], rec
@@ -78,8 +79,10 @@ def test_lockstep_completes_with_loss_both_ways(sitl_instance, tmp_path: Path, r
     record_property("lossy_wall_s", rec["wall_s"])
     record_property("clean_wall_s", clean["wall_s"])
     record_property("uplink_dropped", rec["proxy"]["up"]["dropped"])
-    print(f"\nlockstep, 1 % loss: {rec['proxy']['up']['dropped']} set-points/commands and "
-          f"{rec['proxy']['down']['dropped']} telemetry datagrams lost; wall {rec['wall_s']} s vs {clean['wall_s']} s clean")
+    print(
+        f"\nlockstep, 1 % loss: {rec['proxy']['up']['dropped']} set-points/commands and "
+        f"{rec['proxy']['down']['dropped']} telemetry datagrams lost; wall {rec['wall_s']} s vs {clean['wall_s']} s clean"
+    )
 
 
 @pytest.mark.parametrize("case", sorted(ENVELOPE))
@@ -96,13 +99,23 @@ def test_realtime_flight_inside_the_envelope(case: str, sitl_instance, tmp_path:
     assert rec["proxy"]["up"]["dropped"] > 0
     record_property("att_rms_deg", round(rec["att_rms_deg"], 3))
     record_property("pos_rms_m", round(rec["pos_rms_m"], 4))
-    print(f"\n{mode} at {loss * 100:g} % loss, {latency:g} ms: att RMS {rec['att_rms_deg']:.2f} deg, "
-          f"pos RMS {rec['pos_rms_m']:.4f} m")
+    print(
+        f"\n{mode} at {loss * 100:g} % loss, {latency:g} ms: att RMS {rec['att_rms_deg']:.2f} deg, "
+        f"pos RMS {rec['pos_rms_m']:.4f} m"
+    )
 
 
 def test_realtime_jitter_duplication_reordering(sitl_instance, tmp_path: Path) -> None:
-    spec = FlightSpec(mode="attitude", latency_ms=5.0, jitter_ms=10.0, duplicate=0.02, reorder=0.02, duration=12.0,
-                      seed=9, companion_args=CI_ARGS)  # fmt: skip
+    spec = FlightSpec(
+        mode="attitude",
+        latency_ms=5.0,
+        jitter_ms=10.0,
+        duplicate=0.02,
+        reorder=0.02,
+        duration=12.0,
+        seed=9,
+        companion_args=CI_ARGS,
+    )
     rec = fly_through_proxy(spec, tmp_path, instance=sitl_instance)
     assert rec["ok"], rec
     att_bound, pos_bound = ENVELOPE["attitude"][3:]

@@ -12,23 +12,26 @@ from typing import Any
 import numpy as np
 import pytest
 
+from geopid.lab import fly_offline
 from geopid.lab.offline import FlightResult, compute_metrics, run_flight
 from geopid.scenario import load_scenario
 from geopid.so3 import angle
-
-from geopid.lab import fly_offline
 
 ROOT = Path(__file__).resolve().parents[3]
 
 _CACHE: dict[tuple[str, str, str], tuple[FlightResult, dict[str, Any]]] = {}
 
 
-def flight(controller: str, actuation: str = "wrench", variant: str = "corrected") -> tuple[FlightResult, dict[str, Any]]:
+def flight(
+    controller: str, actuation: str = "wrench", variant: str = "corrected"
+) -> tuple[FlightResult, dict[str, Any]]:
     """paper-helix with one attitude law (cached: each flight is flown once per session)."""
     key = (controller, actuation, variant)
     if key not in _CACHE:
-        sc = load_scenario("paper-helix", [f"control.attitude={controller}", f"plant.actuation={actuation}",
-                                           f"control.variant={variant}"])
+        sc = load_scenario(
+            "paper-helix",
+            [f"control.attitude={controller}", f"plant.actuation={actuation}", f"control.variant={variant}"],
+        )
         res = run_flight(sc)
         _CACHE[key] = (res, compute_metrics(res, sc.metrics_window))
     return _CACHE[key]
@@ -135,8 +138,13 @@ def test_zero_order_hold_at_a_slower_control_rate() -> None:
 
 
 def test_deterministic_for_a_seed() -> None:
-    ov = ["duration=3", "noise.position_std=0.01", "noise.omega_std=0.01", "initial.position_std=0.2",
-          "initial.attitude_std_deg=5"]
+    ov = [
+        "duration=3",
+        "noise.position_std=0.01",
+        "noise.omega_std=0.01",
+        "initial.position_std=0.2",
+        "initial.attitude_std_deg=5",
+    ]
     a = run_flight(load_scenario("paper-helix", ov), seed=3)
     b = run_flight(load_scenario("paper-helix", ov), seed=3)
     c = run_flight(load_scenario("paper-helix", ov), seed=4)
@@ -218,7 +226,7 @@ def test_metrics_window_and_end_attitude_rule() -> None:
     res.att_err_deg = res.t.copy()  # a known series: att error = t deg
     m = compute_metrics(res, window=1.0)
     tail = res.t[res.t >= 2.0 - 1e-9]
-    assert m["att_rms_deg"] == pytest.approx(math.sqrt(np.mean(tail ** 2)))
+    assert m["att_rms_deg"] == pytest.approx(math.sqrt(np.mean(tail**2)))
     assert m["att_max_deg"] == pytest.approx(2.99) and not m["diverged"]
     res.att_err_deg[-1] = 91.0  # above 90 deg at the end: diverged (ARCHITECTURE.md section 8)
     assert compute_metrics(res, window=1.0)["diverged"]
@@ -244,8 +252,9 @@ def test_bundled_scenarios_fly() -> None:
 
 
 def test_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
-    rc = fly_offline.main(["paper-helix", "--set", "duration=3", "--set", "metrics_window=1", "--json",
-                           "--controller", "geometric_pd"])
+    rc = fly_offline.main(
+        ["paper-helix", "--set", "duration=3", "--set", "metrics_window=1", "--json", "--controller", "geometric_pd"]
+    )
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert out["controller"] == "geometric_pd" and out["flown_s"] == pytest.approx(3.0)
@@ -277,7 +286,11 @@ def test_cli_bad_input_is_one_clear_line(capsys: pytest.CaptureFixture[str], arg
 
 
 def test_cli_subprocess_no_traceback() -> None:
-    p = subprocess.run([sys.executable, str(ROOT / "scripts" / "fly_offline.py"), "--set", "plant.integrator=rk4"],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "fly_offline.py"), "--set", "plant.integrator=rk4"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2 and "plant.integrator" in p.stderr and "'lgvi'" in p.stderr
     assert "Traceback" not in p.stderr

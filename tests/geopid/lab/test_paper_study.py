@@ -23,8 +23,9 @@ import math
 import re
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -34,20 +35,51 @@ SCRIPT = ROOT / "scripts" / "paper_study.py"
 
 from companion.control.attitude import AttitudeReference, GeometricPID  # noqa: E402
 from companion.control.attitude_reference import TumblingAttitude  # noqa: E402
-from mixer.airframe import default_airframe  # noqa: E402
 from geopid.scenario import load_scenario  # noqa: E402
+from geopid.so3 import exp  # noqa: E402
+from mixer.airframe import default_airframe  # noqa: E402
 from sim_bridge.plant import Quadrotor  # noqa: E402
 from sim_bridge.plant.batch import BatchQuadrotor, BatchState  # noqa: E402
-from geopid.so3 import exp  # noqa: E402
 
-CASE_NAMES = ("pid_dist", "pid_corrected_dist", "pd_dist", "pid_nodist", "euler_pid_dist",
-              "euler_pid_unwrapped_dist", "px4_cascade_dist")  # fmt: skip
+CASE_NAMES = (
+    "pid_dist",
+    "pid_corrected_dist",
+    "pd_dist",
+    "pid_nodist",
+    "euler_pid_dist",
+    "euler_pid_unwrapped_dist",
+    "px4_cascade_dist",
+)
 CASE_KEYS = ("att_rms_deg", "att_max_deg", "omega_rms", "pos_rms_m", "tau_mean", "tau_max", "diverged")
-TOP_KEYS = ("cases", "lemma1_rel_err", "vdot", "spin", "large_angle", "integrators", "freq_sweep", "claims",
-            "figures", "meta", "euler_seam", "disturbance")  # fmt: skip
-FIGURES = ("disturbance.png", "case_pid_dist.png", "case_pd_dist.png", "case_pid_nodist.png", "case_euler_pid.png",
-           "pid_vs_pd.png", "euler_seam.png", "freq_sweep.png", "spin.png", "lyapunov.png", "large_angle.png",
-           "integrators.png", "px4_vs_pid.png")  # fmt: skip
+TOP_KEYS = (
+    "cases",
+    "lemma1_rel_err",
+    "vdot",
+    "spin",
+    "large_angle",
+    "integrators",
+    "freq_sweep",
+    "claims",
+    "figures",
+    "meta",
+    "euler_seam",
+    "disturbance",
+)
+FIGURES = (
+    "disturbance.png",
+    "case_pid_dist.png",
+    "case_pd_dist.png",
+    "case_pid_nodist.png",
+    "case_euler_pid.png",
+    "pid_vs_pd.png",
+    "euler_seam.png",
+    "freq_sweep.png",
+    "spin.png",
+    "lyapunov.png",
+    "large_angle.png",
+    "integrators.png",
+    "px4_vs_pid.png",
+)
 
 
 def _c(m: dict, name: str, key: str) -> float:
@@ -74,30 +106,41 @@ CLAIMS: dict[str, tuple[Callable[[dict], Any], Callable[[Any], bool]]] = {
     "C3": (lambda m: _c(m, "pid_dist", "pos_rms_m") / _c(m, "pd_dist", "pos_rms_m"), lambda v: v < 0.5),
     "C4": (lambda m: _c(m, "pd_dist", "tau_mean") / _c(m, "pid_dist", "tau_mean"), lambda v: v > 1.5),
     "C5": (lambda m: _c(m, "pd_dist", "tau_rate_std") / _c(m, "pid_dist", "tau_rate_std"), lambda v: v > 2.0),
-    "C6": (lambda m: _c(m, "pid_dist", "att_rms_full_deg") / _c(m, "pid_nodist", "att_rms_full_deg"),
-           lambda v: 0.8 <= v <= 1.25),
+    "C6": (
+        lambda m: _c(m, "pid_dist", "att_rms_full_deg") / _c(m, "pid_nodist", "att_rms_full_deg"),
+        lambda v: 0.8 <= v <= 1.25,
+    ),
     "C7": (lambda m: _c(m, "pid_dist", "omega_rms"), lambda v: v < 1e-4),
     "C8": (lambda m: _c(m, "euler_pid_dist", "diverged"), lambda v: v is True),
     "C9": (lambda m: _c(m, "euler_pid_unwrapped_dist", "diverged"), lambda v: v is True),
     "C10": (lambda m: m["vdot"]["continuous"]["paper"]["rel_resid_paper_formula"], lambda v: v < 1e-3),
     "C11": (lambda m: m["vdot"]["continuous"]["paper_soft"]["vdot_max"], lambda v: v <= 1e-6),
-    "C12": (lambda m: min(m["large_angle"]["variants"][v]["generic_converged"]
-                          / m["large_angle"]["variants"][v]["generic_total"] for v in ("paper", "corrected")),
-            lambda v: v == 1.0),
+    "C12": (
+        lambda m: min(
+            m["large_angle"]["variants"][v]["generic_converged"] / m["large_angle"]["variants"][v]["generic_total"]
+            for v in ("paper", "corrected")
+        ),
+        lambda v: v == 1.0,
+    ),
     "C13": (lambda m: m["lemma1_rel_err"], lambda v: v < 1e-5),
     "C14": (lambda m: m["integrators"]["paper"]["ortho_drift_max"], lambda v: v < 1e-10),
     "C15": (lambda m: m["integrators"]["paper"]["energy_drift_max"], lambda v: v < 1e-6),
     "F1": (_spin_ratio, lambda v: v >= 1.0),
     "F2": (lambda m: _c(m, "pid_dist", "att_rms_deg") / _c(m, "px4_cascade_dist", "att_rms_deg"), lambda v: v < 1.0),
     "F3": (lambda m: m["freq_sweep"]["families"]["sine_only"]["att_ratio"][-1], lambda v: v > 0.9),
-}  # fmt: skip
+}
 
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, str, str]:
     out = tmp_path_factory.mktemp("paper_study")
-    proc = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out), "--quick"], capture_output=True,
-                          text=True, timeout=600, cwd=ROOT)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--out", str(out), "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     return out, metrics, (out / "report.md").read_text(), proc.stderr

@@ -17,7 +17,6 @@ from dataclasses import FrozenInstanceError
 import numpy as np
 import pytest
 
-from companion.control.attitude import make_attitude_controller
 from companion.control.attitude.geometric_pid import GeometricPID
 from companion.control.attitude_reference import AttitudeReference, FiniteDifferenceAttitudeReference
 from companion.control.position import PositionController, PositionOutput, PositionSaturation, heading_frame
@@ -27,12 +26,12 @@ from companion.loop import BIN_REL, LoopTimer, StreamQuantiles
 from companion.metrics import MetricsCollector, steady_state_metrics
 from companion.outputs import OutputMode
 from companion.state_estimate import make_state
-from mixer.airframe import default_airframe
-from mixer.allocation import Allocator
-from mixer.thrust_curve import thrust_to_command_scalar
 from geopid.scenario import load_scenario
 from geopid.so3 import exp, log, quat_from_matrix
 from geopid.so3.maps import _log_matrix, log_entries
+from mixer.airframe import default_airframe
+from mixer.allocation import Allocator
+from mixer.thrust_curve import thrust_to_command_scalar
 
 RNG_SEED = 20240611
 
@@ -119,7 +118,11 @@ def test_finite_difference_fast_path_is_bit_identical() -> None:
     # a smooth sequence (small steps) and one of arbitrary jumps (every log branch)
     smooth = [exp(np.array((0.3 * math.sin(0.01 * k), 0.2 * math.cos(0.013 * k), 0.005 * k))) for k in range(2000)]
     for seq in (smooth, rots):
-        ref, pub, fast = _RefFiniteDifference(0.004), FiniteDifferenceAttitudeReference(0.004), FiniteDifferenceAttitudeReference(0.004)
+        ref, pub, fast = (
+            _RefFiniteDifference(0.004),
+            FiniteDifferenceAttitudeReference(0.004),
+            FiniteDifferenceAttitudeReference(0.004),
+        )
         for R in seq:
             r_ref, om_ref, dom_ref = ref.update(R)
             a = pub.update(R)
@@ -147,11 +150,13 @@ def _ref_position_update(pc: PositionController, p, v, r, ref):
     r0, r1, r2 = ref.position.tolist()
     w0, w1, w2 = ref.velocity.tolist()
     c0, c1, c2 = ref.acceleration.tolist()
-    A = np.array((
-        P0 * (p0 - r0) + L0 * (v0 - w0) - m * c0,
-        P1 * (p1 - r1) + L1 * (v1 - w1) - m * c1,
-        m * pc.gravity + P2 * (p2 - r2) + L2 * (v2 - w2) - m * c2,
-    ))
+    A = np.array(
+        (
+            P0 * (p0 - r0) + L0 * (v0 - w0) - m * c0,
+            P1 * (p1 - r1) + L1 * (v1 - w1) - m * c1,
+            m * pc.gravity + P2 * (p2 - r2) + L2 * (v2 - w2) - m * c2,
+        )
+    )
     ax, ay, az = A.tolist()
     h = math.hypot(ax, ay)
     if az > 0.0 and h <= az * pc.tan_max_tilt:
@@ -177,8 +182,17 @@ def _ref_position_update(pc: PositionController, p, v, r, ref):
 
 def _random_reference_sample(t: float, rng: np.random.Generator, wild: bool) -> ReferenceSample:
     s = 30.0 if wild else 1.0
-    return ReferenceSample(t, rng.normal(size=3) * s, rng.normal(size=3) * s, rng.normal(size=3) * (3 * s if wild else 1.0),
-                           rng.normal(size=3), rng.normal(size=3), float(rng.uniform(-math.pi, math.pi)), 0.1, 0.0)
+    return ReferenceSample(
+        t,
+        rng.normal(size=3) * s,
+        rng.normal(size=3) * s,
+        rng.normal(size=3) * (3 * s if wild else 1.0),
+        rng.normal(size=3),
+        rng.normal(size=3),
+        float(rng.uniform(-math.pi, math.pi)),
+        0.1,
+        0.0,
+    )
 
 
 def test_position_fast_path_is_bit_identical() -> None:
@@ -196,7 +210,11 @@ def test_position_fast_path_is_bit_identical() -> None:
             assert np.array_equal(getattr(a, fld), getattr(b, fld)), fld
         f, rows, A_lim, A, tilted, low, high = pc.solve(p.tolist(), v.tolist(), R.tolist(), ref)
         assert f == a.thrust and np.array_equal(np.array(rows), a.R_d) and list(A) == a.A.tolist()
-        assert [-x for x in A_lim] == a.force.tolist() and (tilted, low, high) == (a.saturated.tilt, a.saturated.thrust_low, a.saturated.thrust_high)
+        assert [-x for x in A_lim] == a.force.tolist() and (tilted, low, high) == (
+            a.saturated.tilt,
+            a.saturated.thrust_low,
+            a.saturated.thrust_high,
+        )
         flags.add((tilted, low, high))
     assert len(flags) >= 3  # the limits were exercised
     with pytest.raises(FrozenInstanceError):
@@ -211,8 +229,17 @@ def test_reference_samples_equal_the_dataclass_constructor() -> None:
         ref = make_reference(load_scenario(name).reference)
         for t in np.linspace(0.0, 20.0, 97):
             s = ref.sample(float(t))
-            rebuilt = ReferenceSample(s.t, s.position.copy(), s.velocity.copy(), s.acceleration.copy(), s.jerk.copy(),
-                                      s.snap.copy(), s.yaw, s.yaw_rate, s.yaw_acc)
+            rebuilt = ReferenceSample(
+                s.t,
+                s.position.copy(),
+                s.velocity.copy(),
+                s.acceleration.copy(),
+                s.jerk.copy(),
+                s.snap.copy(),
+                s.yaw,
+                s.yaw_rate,
+                s.yaw_acc,
+            )
             assert repr(s) == repr(rebuilt)
             for f in ("position", "velocity", "acceleration", "jerk", "snap"):
                 assert getattr(s, f).dtype == np.float64 and np.array_equal(getattr(s, f), getattr(rebuilt, f))
@@ -221,7 +248,7 @@ def test_reference_samples_equal_the_dataclass_constructor() -> None:
     h = Helix(1.3, 7.0, 0.4)
     r, w, t = h.r, h.w, 2.7
     s = h.sample(t)
-    assert s.jerk[0] == (r * w ** 3) * math.sin(w * t) and s.snap[1] == (r * w ** 4) * math.sin(w * t)
+    assert s.jerk[0] == (r * w**3) * math.sin(w * t) and s.snap[1] == (r * w**4) * math.sin(w * t)
 
 
 # -- geometric PID -------------------------------------------------------------------------------------------
@@ -239,8 +266,9 @@ def test_geometric_pid_float_path_and_integrator() -> None:
             W = rng.normal(size=3) * 3.0
             sat = k % 3 == 0
             tau = a.update(R, W, ref, 0.004, saturated=sat)
-            out = b.update_floats(R.tolist(), W.tolist(), ref.R_d.tolist(), ref.Omega_d.tolist(), ref.dOmega_d.tolist(),
-                                  0.004, sat)
+            out = b.update_floats(
+                R.tolist(), W.tolist(), ref.R_d.tolist(), ref.Omega_d.tolist(), ref.dOmega_d.tolist(), 0.004, sat
+            )
             assert tau.tolist() == list(out[0:3])
             assert np.array_equal(a.F_I, b.F_I)
             assert np.array_equal(a.integrator_used, a.last.integrator)
@@ -302,12 +330,15 @@ def _stack_outputs(stack: ControlStack, sc, states, ref):
     return outs
 
 
-@pytest.mark.parametrize("overrides", [
-    [],
-    ["reference.omega_d=\"analytic\""],
-    ["control.airmode=\"rpy\"", "control.variant=\"paper\""],
-    ["control.attitude=\"geometric_pd\""],
-])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ['reference.omega_d="analytic"'],
+        ['control.airmode="rpy"', 'control.variant="paper"'],
+        ['control.attitude="geometric_pd"'],
+    ],
+)
 def test_control_stack_fast_path_equals_the_generic_path(overrides: list[str]) -> None:
     sc = load_scenario("paper-helix", overrides)
     af = default_airframe()
@@ -318,8 +349,16 @@ def test_control_stack_fast_path_equals_the_generic_path(overrides: list[str]) -
         t = 0.004 * k
         r = ref.sample(t)
         R = exp(rng.normal(size=3) * 0.2) @ heading_frame(np.array((0.0, 0.0, 1.0)), r.yaw)
-        states.append(make_state(t, r.position + rng.normal(size=3) * 0.3, r.velocity + rng.normal(size=3) * 0.5,
-                                 quat_from_matrix(R), rng.normal(size=3) * 2.0, 0.0))
+        states.append(
+            make_state(
+                t,
+                r.position + rng.normal(size=3) * 0.3,
+                r.velocity + rng.normal(size=3) * 0.5,
+                quat_from_matrix(R),
+                rng.normal(size=3) * 2.0,
+                0.0,
+            )
+        )
     fast = ControlStack(sc, af, OutputMode.MOTORS, 0.004)
     slow = ControlStack(sc, af, OutputMode.MOTORS, 0.004)
     assert fast._fast
@@ -417,10 +456,16 @@ def test_metrics_collector_on_a_real_offline_flight() -> None:
 def _ref_loop_stats(kind: str, period: float, t, late, step):
     per = np.diff(t) if len(t) > 1 else np.array([period])
     jit = np.round(np.abs(per - period), 6) if kind == "lockstep" else np.asarray(late)
-    return dict(period_mean_ms=float(np.mean(per)) * 1e3, period_std_ms=float(np.std(per)) * 1e3,
-                jitter_p50_ms=float(np.percentile(jit, 50)) * 1e3, jitter_p99_ms=float(np.percentile(jit, 99)) * 1e3,
-                jitter_max_ms=float(np.max(jit)) * 1e3, step_p50_ms=float(np.percentile(step, 50)) * 1e3,
-                step_p99_ms=float(np.percentile(step, 99)) * 1e3, step_max_ms=float(np.max(step)) * 1e3)
+    return dict(
+        period_mean_ms=float(np.mean(per)) * 1e3,
+        period_std_ms=float(np.std(per)) * 1e3,
+        jitter_p50_ms=float(np.percentile(jit, 50)) * 1e3,
+        jitter_p99_ms=float(np.percentile(jit, 99)) * 1e3,
+        jitter_max_ms=float(np.max(jit)) * 1e3,
+        step_p50_ms=float(np.percentile(step, 50)) * 1e3,
+        step_p99_ms=float(np.percentile(step, 99)) * 1e3,
+        step_max_ms=float(np.max(step)) * 1e3,
+    )
 
 
 def test_loop_timer_lockstep_is_exact() -> None:
@@ -552,7 +597,7 @@ def test_stream_scheduler_equals_the_full_scan() -> None:
         ref = (dict(s._interval_us), dict(s._next_us))
         now = 0
         ids = list(rates)
-        for k in range(20000):
+        for _k in range(20000):
             now += int(rng.choice((0, 1000, 4000, 4000, 4000, 12000, 250000)))
             if rng.random() < 0.01:
                 mid = int(rng.choice(ids))

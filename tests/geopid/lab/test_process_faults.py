@@ -56,7 +56,7 @@ def _ctl(path: Path, *words: str, timeout: float = 10.0) -> dict:
 def _status(path: Path) -> dict:
     try:
         return _ctl(path, "status", timeout=2.0)
-    except Exception:  # noqa: BLE001 - not up yet
+    except Exception:
         return {}
 
 
@@ -95,8 +95,11 @@ def _check_failsafe(log: dict[str, list], t_kill: float) -> dict[str, float]:
     k = next(j for j, t_us in enumerate(log["t_us"]) if t_us * 1e-6 >= disarm[0])
     assert abs(log["z"][k]) < 0.1, f"disarmed off the ground (z = {log['z'][k]})"
     _assert_finite(log)
-    return {"left_offboard_after": t_hold - t_kill, "land_after_hold": seg[2][0] - t_hold,
-            "disarmed_after_land": disarm[0] - seg[2][0]}  # fmt: skip
+    return {
+        "left_offboard_after": t_hold - t_kill,
+        "land_after_hold": seg[2][0] - t_hold,
+        "disarmed_after_land": disarm[0] - seg[2][0],
+    }
 
 
 def _failsafe_timing(log_path: Path, t_stop: float, record_property) -> dict[str, float]:
@@ -112,8 +115,9 @@ def _wait_phase(run, phase: str, timeout: float) -> None:
     assert run.alive, run.stderr()[-2000:]
 
 
-def test_companion_killed_mid_flight_failsafe_then_control_only_when_told(sitl_vehicle, sitl_companion,
-                                                                          tmp_path: Path, record_property) -> None:
+def test_companion_killed_mid_flight_failsafe_then_control_only_when_told(
+    sitl_vehicle, sitl_companion, tmp_path: Path, record_property
+) -> None:
     log_path = tmp_path / "vehicle.csv"
     v = sitl_vehicle(scenario="paper-helix", lockstep=True, extra_args=["--log", str(log_path)])
     with MavWatch(v.instance) as watch:
@@ -146,8 +150,9 @@ def test_companion_killed_mid_flight_failsafe_then_control_only_when_told(sitl_v
     print(f"\ncompanion kill -9: {timing}")
 
 
-def test_vehicle_killed_companion_reports_and_reconnects(sitl_vehicle, sitl_companion, tmp_path: Path,
-                                                         record_property) -> None:
+def test_vehicle_killed_companion_reports_and_reconnects(
+    sitl_vehicle, sitl_companion, tmp_path: Path, record_property
+) -> None:
     v = sitl_vehicle(scenario="paper-helix", lockstep=True)
     sock = tmp_path / "companion.sock"
     run = sitl_companion(v, "run", "--lockstep", "--control", str(sock), "--mode", "motors")
@@ -184,8 +189,9 @@ def test_vehicle_killed_companion_reports_and_reconnects(sitl_vehicle, sitl_comp
     print(f"\nvehicle kill -9: reported {reported:.2f} s after in flight, {idle_reported:.2f} s when idle")
 
 
-def test_stalled_companion_trips_the_same_failsafe(sitl_vehicle, sitl_companion, tmp_path: Path,
-                                                   record_property) -> None:
+def test_stalled_companion_trips_the_same_failsafe(
+    sitl_vehicle, sitl_companion, tmp_path: Path, record_property
+) -> None:
     log_path = tmp_path / "vehicle.csv"
     v = sitl_vehicle(scenario="paper-helix", extra_args=["--log", str(log_path)])
     with MavWatch(v.instance) as watch:
@@ -210,8 +216,9 @@ def test_stalled_companion_trips_the_same_failsafe(sitl_vehicle, sitl_companion,
     print(f"\ncompanion stalled 2 s: {timing}; companion exit {code}: {run.stderr().strip().splitlines()[-1:]}")
 
 
-def test_stalled_control_loop_alone_trips_the_same_failsafe(sitl_vehicle, sitl_companion, tmp_path: Path,
-                                                            record_property) -> None:
+def test_stalled_control_loop_alone_trips_the_same_failsafe(
+    sitl_vehicle, sitl_companion, tmp_path: Path, record_property
+) -> None:
     """``ctl stall 2`` blocks only the daemon's control loop (its heartbeat and reader threads
     go on): the set-point stream stops, the vehicle runs its offboard-loss failsafe, and the
     companion, when its loop resumes, ends the flight without taking control back."""

@@ -15,10 +15,10 @@ again (the daemon must not trust a heartbeat that still says "armed").
 
 from __future__ import annotations
 
-import pytest
-
 import time
 from pathlib import Path
+
+import pytest
 
 from companion.daemon import ctl
 from geopid.lab.link_faults import MavWatch, read_state_log
@@ -43,9 +43,11 @@ def test_soak_two_minutes(sitl_instance: int, tmp_path: Path, record_property) -
         record_property(f"rss_growth_{name}", round(g, 5))
     record_property("orth_err_max", res.orth_err_max)
     record_property("flights", len(res.flights))
-    print(f"\nsoak: {res.sim_s:.0f} s simulated in {res.wall_s:.0f} s wall, {len(res.flights)} flights, "
-          f"RSS growth {({k: f'{v * 100:.2f} %' for k, v in res.rss_growth.items()})}, "
-          f"max |R^T R - I| {res.orth_err_max:.2e}, {res.log_rows} log rows")
+    print(
+        f"\nsoak: {res.sim_s:.0f} s simulated in {res.wall_s:.0f} s wall, {len(res.flights)} flights, "
+        f"RSS growth { ({k: f'{v * 100:.2f} %' for k, v in res.rss_growth.items()}) }, "
+        f"max |R^T R - I| {res.orth_err_max:.2e}, {res.log_rows} log rows"
+    )
 
 
 def test_back_to_back_flights_each_arm(sitl_vehicle, sitl_companion, tmp_path: Path) -> None:
@@ -53,10 +55,11 @@ def test_back_to_back_flights_each_arm(sitl_vehicle, sitl_companion, tmp_path: P
     v = sitl_vehicle(scenario="figure-eight", lockstep=True, extra_args=["--log", str(log_path)])
     sock = tmp_path / "companion.sock"
     run = sitl_companion(v, "run", "--lockstep", "--control", str(sock), "--scenario", "figure-eight", "--quiet")
+
     def idle() -> bool:
         try:
             st = ctl(sock, ["status"], 2.0)
-        except Exception:  # noqa: BLE001 - not up yet
+        except Exception:
             return False
         return st.get("state") == "idle" and bool(st.get("vehicle"))
 
@@ -74,4 +77,5 @@ def test_back_to_back_flights_each_arm(sitl_vehicle, sitl_companion, tmp_path: P
     assert all(s["ok"] for s in summaries), [s.get("error") for s in summaries]
     assert arms == 2 and armed_texts == 2, (
         f"2 flights but the vehicle armed {arms} time(s) ({armed_texts} 'Armed' STATUSTEXTs); second flight: "
-        f"phases {[p['phase'] for p in summaries[1]['phases']]}, position error RMS {summaries[1]['pos_rms_m']:.2f} m")
+        f"phases {[p['phase'] for p in summaries[1]['phases']]}, position error RMS {summaries[1]['pos_rms_m']:.2f} m"
+    )

@@ -25,36 +25,48 @@ from geopid.mavlink.signing import Verdict, Verifier, configure_sender, parse_ke
 from geopid.mavlink.wire import AVAILABLE, HEADER_LEN, SIGNATURE_LEN, FastDecoder, decode_frame, decoders_for
 
 
-
 def test_the_fast_path_is_available() -> None:
     """fastcrc is a dependency (pyproject.toml): without it every frame would silently take
     pymavlink's slow path and the tests below would compare nothing."""
     assert AVAILABLE
     assert decoders_for((M.MAVLink_odometry_message,))
 
+
 # What the companion reads every tick or often, and what the vehicle reads from it.
 COMPANION_RX = (
-    M.MAVLink_odometry_message, M.MAVLink_heartbeat_message, M.MAVLink_command_ack_message,
-    M.MAVLink_sys_status_message, M.MAVLink_extended_sys_state_message, M.MAVLink_actuator_output_status_message,
-    M.MAVLink_attitude_quaternion_message, M.MAVLink_local_position_ned_message,
-)  # fmt: skip
-VEHICLE_RX = (
-    M.MAVLink_set_actuator_control_target_message, M.MAVLink_set_attitude_target_message,
-    M.MAVLink_hil_actuator_controls_message, M.MAVLink_set_position_target_local_ned_message,
-    M.MAVLink_heartbeat_message, M.MAVLink_command_long_message,
-)  # fmt: skip
-USED = tuple(dict.fromkeys(COMPANION_RX + VEHICLE_RX))
-ALL_NO_CHAR = tuple(
-    cls for _, cls in sorted(M.mavlink_map.items()) if "char" not in cls.fieldtypes
+    M.MAVLink_odometry_message,
+    M.MAVLink_heartbeat_message,
+    M.MAVLink_command_ack_message,
+    M.MAVLink_sys_status_message,
+    M.MAVLink_extended_sys_state_message,
+    M.MAVLink_actuator_output_status_message,
+    M.MAVLink_attitude_quaternion_message,
+    M.MAVLink_local_position_ned_message,
 )
+VEHICLE_RX = (
+    M.MAVLink_set_actuator_control_target_message,
+    M.MAVLink_set_attitude_target_message,
+    M.MAVLink_hil_actuator_controls_message,
+    M.MAVLink_set_position_target_local_ned_message,
+    M.MAVLink_heartbeat_message,
+    M.MAVLink_command_long_message,
+)
+USED = tuple(dict.fromkeys(COMPANION_RX + VEHICLE_RX))
+ALL_NO_CHAR = tuple(cls for _, cls in sorted(M.mavlink_map.items()) if "char" not in cls.fieldtypes)
 DECODERS = decoders_for(ALL_NO_CHAR)
 KEY = parse_key(b"42" * 32)
 
 _INTS = {
-    "uint8_t": (0, 2**8 - 1), "int8_t": (-(2**7), 2**7 - 1), "uint16_t": (0, 2**16 - 1),
-    "int16_t": (-(2**15), 2**15 - 1), "uint32_t": (0, 2**32 - 1), "int32_t": (-(2**31), 2**31 - 1),
-    "uint64_t": (0, 2**64 - 1), "int64_t": (-(2**63), 2**63 - 1), "uint8_t_mavlink_version": (0, 255),
-}  # fmt: skip
+    "uint8_t": (0, 2**8 - 1),
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint64_t": (0, 2**64 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint8_t_mavlink_version": (0, 255),
+}
 
 
 def _scalar(ftype: str) -> st.SearchStrategy[Any]:
@@ -122,7 +134,12 @@ def assert_same(m: Any, r: Any) -> None:
     assert bytes(m.get_msgbuf()) == bytes(r.get_msgbuf()) and bytes(m.get_payload()) == bytes(r.get_payload())
     assert m.get_crc() == r.get_crc() and vars(m.get_header()) == vars(r.get_header())
     assert (m.get_srcSystem(), m.get_srcComponent(), m.get_seq(), m.get_msgId(), m.get_signed()) == (
-        r.get_srcSystem(), r.get_srcComponent(), r.get_seq(), r.get_msgId(), r.get_signed())  # fmt: skip
+        r.get_srcSystem(),
+        r.get_srcComponent(),
+        r.get_seq(),
+        r.get_msgId(),
+        r.get_signed(),
+    )
 
 
 _SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -148,8 +165,9 @@ def test_every_char_free_type_decodes_as_pymavlink(msg: Any, sender: tuple[int, 
 
 @_SETTINGS
 @given(msg=messages(USED), sender=_senders(), data=st.data())
-def test_wrong_crc_or_any_flipped_bit_is_not_decoded(msg: Any, sender: tuple[int, int, int, bool],
-                                                     data: st.DataObject) -> None:  # fmt: skip
+def test_wrong_crc_or_any_flipped_bit_is_not_decoded(
+    msg: Any, sender: tuple[int, int, int, bool], data: st.DataObject
+) -> None:
     frame = bytearray(pack(msg, *sender))
     plen = frame[1]
     # A bit in the CRC-covered part (header after the magic, payload) or in the CRC itself.
@@ -181,8 +199,9 @@ def test_crc_covers_crc_extra() -> None:
 
 @_SETTINGS
 @given(msg=messages(USED), sender=_senders(), cut=st.integers(1, 40))
-def test_short_long_and_foreign_frames_are_left_to_pymavlink(msg: Any, sender: tuple[int, int, int, bool],
-                                                             cut: int) -> None:  # fmt: skip
+def test_short_long_and_foreign_frames_are_left_to_pymavlink(
+    msg: Any, sender: tuple[int, int, int, bool], cut: int
+) -> None:
     frame = pack(msg, *sender)
     assert decode_frame(frame[: max(0, len(frame) - cut)], DECODERS) is None  # cut short
     assert decode_frame(frame + b"\x00" * cut, DECODERS) is None  # bytes after the frame

@@ -35,10 +35,10 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
-from tests.helpers.vehicle import REPO, SimBridge, command, env, reserve_instance
 
 from geopid.mavlink import signing as mavsign
 from geopid.mavlink.signing import KeyFileError, Verdict, Verifier, configure_sender, load_key, parse_key
+from tests.helpers.vehicle import REPO, SimBridge, command, env, reserve_instance
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -55,8 +55,9 @@ def _key_file(tmp_path: Path, name: str = "key", passphrase: str | None = None) 
     return path
 
 
-def _sender(key: geopid.mavlink.signing.SigningKey, link_id: int = 0, sysid: int = 1, compid: int = 191,
-            wall: float = NOW) -> M.MAVLink:
+def _sender(
+    key: mavsign.SigningKey, link_id: int = 0, sysid: int = 1, compid: int = 191, wall: float = NOW
+) -> M.MAVLink:
     mav = M.MAVLink(None, sysid, compid)
     configure_sender(mav, key, link_id, wall=wall)
     return mav
@@ -90,8 +91,14 @@ def test_key_file_formats_and_passphrase(tmp_path: Path) -> None:
     configure_sender(mav, k4, 0, wall=mavsign.keys.EPOCH_2015)  # a clock at 2015: PX4's timestamp wins
     assert mav.signing.timestamp == 123_456_790
     # keygen never overwrites
-    r = subprocess.run([sys.executable, "-m", "geopid.mavlink.signing", "keygen", str(path)], cwd=REPO, env=env(),
-                       capture_output=True, text=True, timeout=30)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "geopid.mavlink.signing", "keygen", str(path)],
+        cwd=REPO,
+        env=env(),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert r.returncode == 2 and "not overwritten" in r.stderr
     assert load_key(path).secret == key.secret
 
@@ -184,7 +191,7 @@ def test_a_forged_future_timestamp_does_not_lock_out_the_sender() -> None:
 class Client:
     """A raw UDP MAVLink client on the vehicle's offboard link (14540+i), signing with ``key``."""
 
-    def __init__(self, instance: int, key: geopid.mavlink.signing.SigningKey, port: int | None = None) -> None:
+    def __init__(self, instance: int, key: mavsign.SigningKey, port: int | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.sock.bind(("127.0.0.1", 14540 + instance if port is None else port))
@@ -199,8 +206,9 @@ class Client:
 
     def command(self, command: int, p1: float = 0.0, mav: M.MAVLink | None = None) -> bytes:
         """Pack (signed by us unless ``mav`` is given) and send one COMMAND_LONG; returns the frame."""
-        frame = bytes(M.MAVLink_command_long_message(self.sysid, 1, command, 0, p1, 0, 0, 0, 0, 0, 0)
-                      .pack(mav or self.mav))  # fmt: skip
+        frame = bytes(
+            M.MAVLink_command_long_message(self.sysid, 1, command, 0, p1, 0, 0, 0, 0, 0, 0).pack(mav or self.mav)
+        )
         self.sock.sendto(frame, self.dst)
         return frame
 
@@ -236,8 +244,10 @@ class Client:
 def test_vehicle_ignores_unsigned_wrongly_signed_and_replayed_commands(tmp_path: Path) -> None:
     key = load_key(_key_file(tmp_path))
     other = load_key(_key_file(tmp_path, "other"))
-    with reserve_instance() as i, SimBridge("--instance", str(i), "--lockstep", "--signing-key",
-                                            str(tmp_path / "key")) as sb:  # fmt: skip
+    with (
+        reserve_instance() as i,
+        SimBridge("--instance", str(i), "--lockstep", "--signing-key", str(tmp_path / "key")) as sb,
+    ):
         assert f"signing on (key {key.fingerprint})" in sb.banner
         c = Client(i, key)
         attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -249,8 +259,14 @@ def test_vehicle_ignores_unsigned_wrongly_signed_and_replayed_commands(tmp_path:
             c.wait("COMMAND_ACK", lambda m: m.command == req)
             assert c.probe().errors_comm == 0
             # 1. unsigned, from another address: no ACK, counted, and that address is not the peer
-            attacker.sendto(bytes(M.MAVLink_command_long_message(i + 1, 1, req, 0, 0, 0, 0, 0, 0, 0, 0)
-                                  .pack(M.MAVLink(None, i + 1, 191))), c.dst)  # fmt: skip
+            attacker.sendto(
+                bytes(
+                    M.MAVLink_command_long_message(i + 1, 1, req, 0, 0, 0, 0, 0, 0, 0, 0).pack(
+                        M.MAVLink(None, i + 1, 191)
+                    )
+                ),
+                c.dst,
+            )
             text = c.wait("STATUSTEXT", lambda m: m.text.startswith("Signing: 1 rejected"))
             assert "(1 unsigned" in text.text
             assert c.probe().errors_comm == 1
@@ -336,13 +352,25 @@ def test_companion_link_drops_what_the_vehicle_did_not_sign(tmp_path: Path) -> N
 
 @pytest.mark.sitl
 @pytest.mark.parametrize("vehicle_key", [None, "other"])
-def test_companion_refuses_a_vehicle_without_the_key(sitl_vehicle, sitl_companion, tmp_path: Path,
-                                                     vehicle_key: str | None) -> None:  # fmt: skip
+def test_companion_refuses_a_vehicle_without_the_key(
+    sitl_vehicle, sitl_companion, tmp_path: Path, vehicle_key: str | None
+) -> None:
     ours = _key_file(tmp_path, "ours")
     extra = () if vehicle_key is None else ("--signing-key", str(_key_file(tmp_path, vehicle_key)))
     vehicle = sitl_vehicle(scenario="hover", lockstep=True, extra_args=extra)
-    run = sitl_companion(vehicle, "fly", "--lockstep", "--scenario", "hover", "--duration", "2",
-                         "--connect-timeout", "2", "--signing-key", str(ours))  # fmt: skip
+    run = sitl_companion(
+        vehicle,
+        "fly",
+        "--lockstep",
+        "--scenario",
+        "hover",
+        "--duration",
+        "2",
+        "--connect-timeout",
+        "2",
+        "--signing-key",
+        str(ours),
+    )
     assert run.wait(60) == 3
     err = run.stderr()
     assert "Traceback" not in err and "no vehicle heartbeat" in err
@@ -355,9 +383,22 @@ def test_signed_lockstep_hover_in_motors_mode(sitl_vehicle, sitl_companion, tmp_
     key = _key_file(tmp_path)
     os.chmod(key, 0o600)
     vehicle = sitl_vehicle(scenario="hover", lockstep=True, extra_args=("--signing-key", str(key)))
-    run = sitl_companion(vehicle, "fly", "--lockstep", "--scenario", "hover", "--set",
-                         "initial.offset=[0.0, 0.0, 0.0]", "--mode", "motors", "--duration", "3",
-                         "--signing-key", str(key), "--quiet")  # fmt: skip
+    run = sitl_companion(
+        vehicle,
+        "fly",
+        "--lockstep",
+        "--scenario",
+        "hover",
+        "--set",
+        "initial.offset=[0.0, 0.0, 0.0]",
+        "--mode",
+        "motors",
+        "--duration",
+        "3",
+        "--signing-key",
+        str(key),
+        "--quiet",
+    )
     code = run.wait(120)
     assert code == 0, run.stderr()[-3000:]
     rep = run.report()
@@ -373,8 +414,9 @@ def test_signed_lockstep_hover_in_motors_mode(sitl_vehicle, sitl_companion, tmp_
 # -- the bind warning --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("bind", "signed", "warns"), [("0.0.0.0", False, True), ("0.0.0.0", True, False),
-                                                       ("127.0.0.1", False, False)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("bind", "signed", "warns"), [("0.0.0.0", False, True), ("0.0.0.0", True, False), ("127.0.0.1", False, False)]
+)
 def test_bind_beyond_loopback_without_signing_warns(tmp_path: Path, bind: str, signed: bool, warns: bool) -> None:
     args = ["--bind", bind, "--duration", "0.05"]
     if signed:

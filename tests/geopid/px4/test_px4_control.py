@@ -10,8 +10,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mixer.airframe import default_airframe
-from mixer.effectiveness import effectiveness_matrix
 from geopid.px4 import (
     AttitudeControl,
     AttitudeGains,
@@ -38,6 +36,8 @@ from geopid.so3 import (
     matrix_from_quat,
     quat_from_matrix,
 )
+from mixer.airframe import default_airframe
+from mixer.effectiveness import effectiveness_matrix
 
 DEG = math.pi / 180.0
 J_PAPER = np.diag((0.0820, 0.0845, 0.1377))
@@ -404,7 +404,9 @@ def test_velocity_integral_removes_steady_error_direction():
     # Vertical integral is bounded by g (a light hover thrust keeps the thrust unsaturated).
     pc = PositionControl(PositionControlParams(hover_thrust=0.2))
     for _ in range(1000):
-        out = pc.update(np.zeros(3), np.zeros(3), 0.01, velocity_sp=(0.0, 0.0, -1.0), position_sp=(0.0, 0.0, NAN), yaw_sp=0.0)
+        out = pc.update(
+            np.zeros(3), np.zeros(3), 0.01, velocity_sp=(0.0, 0.0, -1.0), position_sp=(0.0, 0.0, NAN), yaw_sp=0.0
+        )
     assert out.thrust < 1.0
     assert pc.integral[2] == pytest.approx(-9.80665, abs=1e-12)
 
@@ -427,7 +429,9 @@ def test_horizontal_tracking_anti_windup_bounds_the_integral():
     # level at which the unsaturated part is consistent (about 0.8 m/s^2) instead of 0.4*10*t.
     pc = PositionControl()
     for _ in range(1000):
-        out = pc.update(np.zeros(3), np.zeros(3), 0.01, velocity_sp=(10.0, 0.0, 0.0), position_sp=(NAN, NAN, 0.0), yaw_sp=0.0)
+        out = pc.update(
+            np.zeros(3), np.zeros(3), 0.01, velocity_sp=(10.0, 0.0, 0.0), position_sp=(NAN, NAN, 0.0), yaw_sp=0.0
+        )
     assert tilt_of(out.q_d) == pytest.approx(math.pi / 4)
     assert 0.0 < pc.integral[0] < 2.0
 
@@ -549,9 +553,11 @@ def test_cascade_rejects_bad_input(airframe):
         c.update(np.eye(3), np.zeros(3), ref, -0.01)
 
 
-def simulate(cascade, r0, dt, t_end, disturbance=np.zeros(3), r_d=np.eye(3)):
+def simulate(cascade, r0, dt, t_end, disturbance=None, r_d=None):
     """Rigid-body attitude: J dW/dt = (J W) x W + tau + D, RK4 on W with tau held over the
     step, R advanced by exp of the mean rate (exp-Euler). Returns (times, error angles deg)."""
+    disturbance = np.zeros(3) if disturbance is None else disturbance
+    r_d = np.eye(3) if r_d is None else r_d
     j_inv = np.linalg.inv(J_PAPER)
     r, w = r0.copy(), np.zeros(3)
     ref = make_ref(r_d)

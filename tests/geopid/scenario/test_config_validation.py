@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+
 from tests.helpers.vehicle import REPO, command, env
 
 pytestmark = pytest.mark.timeout(300)
@@ -61,15 +62,24 @@ CASES: list[tuple[str, list[str], tuple[str, ...]]] = [
     (SIM, ["--motor-fault", "1:off@soon"], ("--motor-fault", "T simulated s >= 0")),
     (SIM, ["--scenario", "hover", "--motor-fault", "1:off"], ("--motor-fault needs --actuation motors",)),
     (SIM, ["--signing-key", "{d}/missing.key"], ("--signing-key", "missing.key", "cannot read")),
-    (SIM, ["--signing-key", "{d}/bad.key"], ("--signing-key", "bad.key", "64 hexadecimal digits",
-                                             "mavlink-signing-key.bin")),
+    (
+        SIM,
+        ["--signing-key", "{d}/bad.key"],
+        ("--signing-key", "bad.key", "64 hexadecimal digits", "mavlink-signing-key.bin"),
+    ),
     # -- sim-bridge: scenario overrides and airframe files
     (SIM, ["--set", 'plant.integrator="lgvi"'], ("--set needs --scenario",)),
-    (SIM, ["--scenario", "hover", "--set", 'plant.integrater="lgvi"'], ("plant.integrater",
-                                                                        "did you mean 'integrator'", "allowed keys")),
+    (
+        SIM,
+        ["--scenario", "hover", "--set", 'plant.integrater="lgvi"'],
+        ("plant.integrater", "did you mean 'integrator'", "allowed keys"),
+    ),
     (SIM, ["--scenario", "hover", "--set", "plant.physics_dt=-1"], ("plant.physics_dt", "allowed (0.0, 0.1] s")),
-    (SIM, ["--scenario", "hover", "--set", 'plant.actuation="motor"'], ("plant.actuation", "did you mean 'motors'",
-                                                                       "allowed values")),
+    (
+        SIM,
+        ["--scenario", "hover", "--set", 'plant.actuation="motor"'],
+        ("plant.actuation", "did you mean 'motors'", "allowed values"),
+    ),
     (SIM, ["--scenario", "hoverr"], ("--scenario", "bundled: figure-eight, hover")),
     (SIM, ["--airframe", "{d}/af_typo.toml"], ("--airframe", "'masss' (did you mean 'mass'?)", "allowed: name, mass")),
     (SIM, ["--airframe", "{d}/af_rotor_typo.toml"], ("rotor[0]", "'cT' (did you mean 'ct'?)", "allowed: position")),
@@ -115,8 +125,9 @@ def _run(prog: str, args: list[str], d: Path) -> subprocess.CompletedProcess[str
     else:
         extra = ["--connect-timeout", "0.5"] if argv[0] == "fly" and "--connect-timeout" not in argv else []
         cmd = [*_companion(), *argv, *extra]
-    return subprocess.run(cmd, cwd=REPO, env=env(), capture_output=True, text=True, timeout=120,
-                          stdin=subprocess.DEVNULL)  # fmt: skip
+    return subprocess.run(
+        cmd, cwd=REPO, env=env(), capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL
+    )
 
 
 @pytest.fixture(scope="module")
@@ -146,8 +157,17 @@ def test_bad_value_exits_2_with_one_line_naming_it(results: dict, case: int) -> 
 def test_every_surface_is_covered() -> None:
     """The table reaches each option named in the team's issue, on both programs."""
     seen = {(p, a) for p, args, _ in CASES for a in args if a.startswith("--")}
-    for opt in ("--set", "--instance", "--speed", "--physics-rate", "--airframe", "--bind", "--motor-fault",
-                "--signing-key", "--rerun"):
+    for opt in (
+        "--set",
+        "--instance",
+        "--speed",
+        "--physics-rate",
+        "--airframe",
+        "--bind",
+        "--motor-fault",
+        "--signing-key",
+        "--rerun",
+    ):
         assert (SIM, opt) in seen, opt
     for opt in ("--set", "--rate", "--mode", "--url", "--rerun", "--instance", "--speed", "--signing-key"):
         assert (COMP, opt) in seen, opt

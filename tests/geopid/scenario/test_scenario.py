@@ -66,8 +66,14 @@ def test_sections_are_frozen() -> None:
 def test_overrides_apply_and_raw_is_merged() -> None:
     sc = load_scenario(
         "paper-helix",
-        ["control.attitude_gains.k_I=0.0", 'reference.kind="hover"', "initial.offset=[1, 2, 3]",
-         "control.attitude=geometric_pd", "plant.actuation=motors", "duration=12"],
+        [
+            "control.attitude_gains.k_I=0.0",
+            'reference.kind="hover"',
+            "initial.offset=[1, 2, 3]",
+            "control.attitude=geometric_pd",
+            "plant.actuation=motors",
+            "duration=12",
+        ],
     )
     assert sc.control.attitude_gains.k_I == 0.0  # k_I = 0: the geometric PD, allowed
     assert sc.reference.kind == "hover" and sc.control.attitude == "geometric_pd"
@@ -119,10 +125,13 @@ def test_override_through_a_value_or_onto_a_section_is_refused() -> None:
 @pytest.mark.parametrize(
     "override, needle",
     [
-        ("control.attitude_gains.k_i=0", r"did you mean 'k_I'\?.*\[control\.attitude_gains\]|\[control\.attitude_gains\].*did you mean 'k_I'"),
+        (
+            "control.attitude_gains.k_i=0",
+            r"did you mean 'k_I'\?.*\[control\.attitude_gains\]|\[control\.attitude_gains\].*did you mean 'k_I'",
+        ),
         ("contrl.rate=3", "did you mean 'control'"),
         ("reference.raduis=2", "did you mean 'radius'"),
-        ("plant.integrater=\"paper\"", "did you mean 'integrator'"),
+        ('plant.integrater="paper"', "did you mean 'integrator'"),
     ],
 )
 def test_unknown_key_did_you_mean_names_the_section(override: str, needle: str) -> None:
@@ -195,7 +204,7 @@ def test_file_path_and_minimal_file(tmp_path: Path) -> None:
     sc = load_scenario(str(p))
     assert sc.name == "mine" and sc.reference.kind == "hover" and sc.duration == 5.0
     assert sc.control.attitude_gains.k_P == 8.0  # defaults = paper-helix gains
-    p.write_text('[control]\nrate = 100.0\nratee = 3\n')
+    p.write_text("[control]\nrate = 100.0\nratee = 3\n")
     with pytest.raises(ScenarioError, match=re.escape("mine.toml: control.ratee")):
         load_scenario(p)
 
@@ -205,8 +214,12 @@ def test_schema_every_section_has_a_dataclass_field() -> None:
     from geopid.scenario import config as c
 
     pairs = {
-        "plant": c.PlantConfig, "disturbance": c.DisturbanceConfig, "reference": c.ReferenceConfig,
-        "initial": c.InitialConfig, "noise": c.NoiseConfig, "control": c.ControlConfig,
+        "plant": c.PlantConfig,
+        "disturbance": c.DisturbanceConfig,
+        "reference": c.ReferenceConfig,
+        "initial": c.InitialConfig,
+        "noise": c.NoiseConfig,
+        "control": c.ControlConfig,
     }
     for sec, cls in pairs.items():
         names = {f.name for f in dataclasses.fields(cls)}

@@ -196,8 +196,13 @@ def test_quat_matrix_quat_round_trip_up_to_sign(q: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize(
-    "axis", [np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]),
-             np.array([1.0, -1.0, 1.0]) / math.sqrt(3.0)],
+    "axis",
+    [
+        np.array([1.0, 0.0, 0.0]),
+        np.array([0.0, 1.0, 0.0]),
+        np.array([0.0, 0.0, 1.0]),
+        np.array([1.0, -1.0, 1.0]) / math.sqrt(3.0),
+    ],
 )
 def test_quat_from_matrix_every_shepperd_branch(axis: np.ndarray) -> None:
     # Rotations by pi make x, y or z the largest component (the other branches).
@@ -290,8 +295,16 @@ def test_wrap_angle_range_and_equivalence(a: float) -> None:
 
 @pytest.mark.parametrize(
     ("a", "expected"),
-    [(0.0, 0.0), (math.pi, math.pi), (-math.pi, math.pi), (3 * math.pi, math.pi), (-3 * math.pi, math.pi),
-     (2 * math.pi, 0.0), (math.pi + 0.1, -math.pi + 0.1), (-math.pi - 0.1, math.pi - 0.1)],
+    [
+        (0.0, 0.0),
+        (math.pi, math.pi),
+        (-math.pi, math.pi),
+        (3 * math.pi, math.pi),
+        (-3 * math.pi, math.pi),
+        (2 * math.pi, 0.0),
+        (math.pi + 0.1, -math.pi + 0.1),
+        (-math.pi - 0.1, math.pi - 0.1),
+    ],
 )
 def test_wrap_angle_edges(a: float, expected: float) -> None:
     assert so3.wrap_angle(a) == pytest.approx(expected, abs=1e-12)

@@ -33,7 +33,6 @@ from geopid.view import (
 from geopid.view import entities as E
 from geopid.view.blueprint import EVENTS_VIEW_NAME, PLOT_VIEWS, VIEW_3D_NAME
 from geopid.view.sinks import DEFAULT_AUTO_SAVE, DEFAULT_CONNECT_URL, check_port_free
-
 from tests.helpers.rerun import RERUN, blueprint_views, column, events, quat_yaw, read_rrd, rrd_verify
 
 H = 0.01  # s, sample period (100 Hz)
@@ -60,17 +59,28 @@ def helix_samples() -> tuple[list[VehicleSample], list[ControlSample]]:
         veh.append(VehicleSample(t, p, quat_yaw(psi + 0.2 * math.exp(-t)), vel, np.array([0.0, 0.0, W]), motors))
         ctl.append(
             ControlSample(
-                t, pd, quat_yaw(psi), att_err_deg=11.5 * math.exp(-t), omega_err_norm=0.3 * math.exp(-t),
-                pos_err_m=float(np.linalg.norm(p - pd)), tau=np.array([0.1, -0.06, 0.04]) * (1 - math.exp(-t)),
-                thrust_N=42.6 + math.sin(t), F_I=np.array([0.2, -0.12, 0.08]) * (1 - math.exp(-t)),
-                motor_commands=motors + 0.01, saturated=t < 0.5,
+                t,
+                pd,
+                quat_yaw(psi),
+                att_err_deg=11.5 * math.exp(-t),
+                omega_err_norm=0.3 * math.exp(-t),
+                pos_err_m=float(np.linalg.norm(p - pd)),
+                tau=np.array([0.1, -0.06, 0.04]) * (1 - math.exp(-t)),
+                thrust_N=42.6 + math.sin(t),
+                F_I=np.array([0.2, -0.12, 0.08]) * (1 - math.exp(-t)),
+                motor_commands=motors + 0.01,
+                saturated=t < 0.5,
             )
         )
     return veh, ctl
 
 
 VEHICLE_EVENTS = [(0.0, "armed", "INFO"), (9.5, "battery low", "WARN")]
-COMPANION_EVENTS = [(0.0, "offboard requested", "INFO"), (1.0, "switched to OFFBOARD", "INFO"), (5.0, "saturation", "WARNING")]
+COMPANION_EVENTS = [
+    (0.0, "offboard requested", "INFO"),
+    (1.0, "switched to OFFBOARD", "INFO"),
+    (5.0, "saturation", "WARNING"),
+]
 
 
 def fly(vehicle: FlightRecorder, companion: FlightRecorder, paced_batches: int = 10) -> None:
@@ -100,8 +110,12 @@ def saved_flight(tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("flightview")
     spec = f"save:{out}/{{recording_id}}.{{role}}.rrd"
     lines: list[str] = []
-    vehicle = FlightRecorder(spec, recording_id="helix-test", role="vehicle", batch_period_s=0.02, announce=lines.append)
-    companion = FlightRecorder(spec, recording_id="helix-test", role="companion", batch_period_s=0.02, announce=lines.append)
+    vehicle = FlightRecorder(
+        spec, recording_id="helix-test", role="vehicle", batch_period_s=0.02, announce=lines.append
+    )
+    companion = FlightRecorder(
+        spec, recording_id="helix-test", role="companion", batch_period_s=0.02, announce=lines.append
+    )
     with vehicle, companion:
         fly(vehicle, companion)
     return {
@@ -117,8 +131,15 @@ def saved_flight(tmp_path_factory) -> dict:
 
 VEHICLE_SERIES = (E.PLOT_BODY_RATE, E.PLOT_VELOCITY, E.PLOT_MOTOR_ACTUAL)
 CONTROL_SERIES = (
-    E.PLOT_ATT_ERR, E.PLOT_OMEGA_ERR, E.PLOT_POS_ERR, E.PLOT_TAU, E.PLOT_TAU_NORM,
-    E.PLOT_F_I, E.PLOT_THRUST, E.PLOT_MOTOR_CMD, E.PLOT_SATURATED,
+    E.PLOT_ATT_ERR,
+    E.PLOT_OMEGA_ERR,
+    E.PLOT_POS_ERR,
+    E.PLOT_TAU,
+    E.PLOT_TAU_NORM,
+    E.PLOT_F_I,
+    E.PLOT_THRUST,
+    E.PLOT_MOTOR_CMD,
+    E.PLOT_SATURATED,
 )
 EXPECTED_POSES = POSE_HZ * T_END  # 300 bins of 1/30 s in [0, 10)
 
@@ -242,8 +263,9 @@ def test_files_pass_rrd_verify_and_the_recorders_report(saved_flight):
 
 def test_record_never_blocks_and_counts_drops(tmp_path):
     path = tmp_path / "drops.rrd"
-    fr = FlightRecorder(f"save:{path}", recording_id="drops", role="vehicle", queue_size=1000,
-                        batch_period_s=0.01, announce=None)
+    fr = FlightRecorder(
+        f"save:{path}", recording_id="drops", role="vehicle", queue_size=1000, batch_period_s=0.01, announce=None
+    )
     original = fr._handle_batch
 
     def slow(batch):  # a logging thread much slower than the producer
@@ -402,8 +424,20 @@ def test_sink_spec_accepts_cli_words():
 
 @pytest.mark.parametrize(
     "text",
-    ["", "screen", "spawn:abc", "spawn:70000", "save", "save:flight.txt", "connect:http://x:9876/proxy",
-     "connect:rerun+http://x:9876/", "off+save:a.rrd", "save:a.rrd+save:b.rrd", "auto:now", "serve:nohost.invalid:9"],
+    [
+        "",
+        "screen",
+        "spawn:abc",
+        "spawn:70000",
+        "save",
+        "save:flight.txt",
+        "connect:http://x:9876/proxy",
+        "connect:rerun+http://x:9876/",
+        "off+save:a.rrd",
+        "save:a.rrd+save:b.rrd",
+        "auto:now",
+        "serve:nohost.invalid:9",
+    ],
 )
 def test_bad_sink_specs_list_the_allowed_forms(text):
     with pytest.raises(ValueError) as err:
@@ -414,7 +448,9 @@ def test_bad_sink_specs_list_the_allowed_forms(text):
 
 def test_auto_spawns_with_a_display_else_serves_and_saves():
     auto = parse_sink_spec("auto")
-    assert auto.resolve(env={"DISPLAY": ":0"}, rerun_exe="/usr/bin/rerun", platform="linux") == SinkSpec(spawn_port=9876)
+    assert auto.resolve(env={"DISPLAY": ":0"}, rerun_exe="/usr/bin/rerun", platform="linux") == SinkSpec(
+        spawn_port=9876
+    )
     headless = SinkSpec(serve=ServeSpec(), save=Path(DEFAULT_AUTO_SAVE))
     assert auto.resolve(env={}, rerun_exe="/usr/bin/rerun", platform="linux") == headless
     assert auto.resolve(env={"DISPLAY": ":0"}, rerun_exe=lambda: None, platform="linux") == headless
@@ -473,7 +509,7 @@ def test_spawn_without_display_fails_fast_with_advice(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     t0 = time.monotonic()
-    with pytest.raises(RuntimeError, match="no display.*use 'serve', 'save:PATH.rrd' or 'auto'"):
+    with pytest.raises(RuntimeError, match=r"no display.*use 'serve', 'save:PATH\.rrd' or 'auto'"):
         FlightRecorder(f"spawn:{pick_free_port()}", recording_id="nodisplay", announce=None)
     assert time.monotonic() - t0 < 2.0  # not rerun's silent 12 s wait
 
@@ -500,7 +536,9 @@ def test_two_processes_connect_into_one_recording(tmp_path):
     env = dict(os.environ, RERUN_APP_ONLY="true")
     server = subprocess.Popen(
         [RERUN, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(path)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
     )
     try:
         assert wait_listening("127.0.0.1", port, timeout_s=15)
@@ -523,4 +561,3 @@ def test_two_processes_connect_into_one_recording(tmp_path):
     assert [(r.application_id, r.recording_id) for r in d["recordings"]] == [("geopid", "one-flight")]
     assert d["rows"]["/" + E.PLOT_BODY_RATE] == 300 and d["rows"]["/" + E.PLOT_ATT_ERR] == 300
     assert "/" + E.VEHICLE in d["rows"] and "/" + E.DESIRED in d["rows"]
-

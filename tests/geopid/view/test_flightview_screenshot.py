@@ -11,13 +11,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-from geopid import so3
 
+from geopid import so3
 from geopid.view import ControlSample, FlightRecorder, VehicleSample
 from geopid.view import entities as E
 from geopid.view.blueprint import PLOT_VIEWS, VIEW_3D_NAME
 from geopid.view.screenshot import HeadlessViewer, screenshot_recordings
-
 from tests.helpers.rerun import check_screenshot, colour_mask, quat_yaw
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -45,8 +44,18 @@ def fly(vehicle: FlightRecorder, companion: FlightRecorder, seconds: float = 10.
             motors = 0.45 + 0.1 * np.sin(2 * t + np.arange(4))
             vehicle.record(VehicleSample(t, p, q, [0, 0, -0.2], [0.0, 0.0, W], motors))
             companion.record(
-                ControlSample(t, desired(t), quat_yaw(W * t + math.pi / 2), 8.6, 0.2, float(np.linalg.norm(p - desired(t))),
-                              [0.1, -0.06, 0.04], 42.6 + 3 * math.sin(t), F_I=[0.2, -0.1, 0.05], motor_commands=motors)
+                ControlSample(
+                    t,
+                    desired(t),
+                    quat_yaw(W * t + math.pi / 2),
+                    8.6,
+                    0.2,
+                    float(np.linalg.norm(p - desired(t))),
+                    [0.1, -0.06, 0.04],
+                    42.6 + 3 * math.sin(t),
+                    F_I=[0.2, -0.1, 0.05],
+                    motor_commands=motors,
+                )
             )
             if k % 100 == 99:
                 time.sleep(0.05)
@@ -56,8 +65,10 @@ def fly(vehicle: FlightRecorder, companion: FlightRecorder, seconds: float = 10.
 def record_flight(out: Path) -> list[Path]:
     """10 s of the helix saved by a vehicle and a companion recorder (one recording id)."""
     spec = f"save:{out}/{{role}}.rrd"
-    fly(FlightRecorder(spec, recording_id="shot", role="vehicle", batch_period_s=0.02, announce=None),
-        FlightRecorder(spec, recording_id="shot", role="companion", batch_period_s=0.02, announce=None))
+    fly(
+        FlightRecorder(spec, recording_id="shot", role="vehicle", batch_period_s=0.02, announce=None),
+        FlightRecorder(spec, recording_id="shot", role="companion", batch_period_s=0.02, announce=None),
+    )
     return [out / "vehicle.rrd", out / "companion.rrd"]
 
 
@@ -88,9 +99,11 @@ def test_both_recorders_stream_live_into_one_viewer():
     """The vehicle uses ``spawn`` (rerun reuses the viewer already on the port), the
     companion ``connect``: the viewer shows one recording with both halves."""
     with HeadlessViewer() as viewer:
-        fly(FlightRecorder(f"spawn:{viewer.port}", recording_id="live", role="vehicle", announce=None),
+        fly(
+            FlightRecorder(f"spawn:{viewer.port}", recording_id="live", role="vehicle", announce=None),
             FlightRecorder(f"connect:{viewer.port}", recording_id="live", role="companion", announce=None),
-            seconds=3.0)
+            seconds=3.0,
+        )
         store_id, t0, t1 = viewer.wait_for_timeline(min_end_s=2.99)
         assert store_id == "Recording:geopid:live" and (t0, t1) == (0.0, 2.99)
         schema = viewer.client.get_recording_schema(store_id, paths_only=True)

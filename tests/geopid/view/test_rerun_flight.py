@@ -31,8 +31,7 @@ import pytest
 
 from geopid.view import entities as E
 from geopid.view.blueprint import EVENTS_VIEW_NAME, PLOT_VIEWS, VIEW_3D_NAME
-
-from tests.helpers.rerun import (  # noqa: F401  (events, read_rrd, rrd_verify: test_demo.py imports them from here)
+from tests.helpers.rerun import (
     blueprint_views,
     check_screenshot,
     colour_mask,
@@ -54,8 +53,15 @@ MISSION_S = 5.0
 RECORDING_ID = "rerun-flight-test"
 
 CONTROL_SERIES = (
-    E.PLOT_ATT_ERR, E.PLOT_OMEGA_ERR, E.PLOT_POS_ERR, E.PLOT_TAU, E.PLOT_TAU_NORM,
-    E.PLOT_F_I, E.PLOT_THRUST, E.PLOT_MOTOR_CMD, E.PLOT_SATURATED,
+    E.PLOT_ATT_ERR,
+    E.PLOT_OMEGA_ERR,
+    E.PLOT_POS_ERR,
+    E.PLOT_TAU,
+    E.PLOT_TAU_NORM,
+    E.PLOT_F_I,
+    E.PLOT_THRUST,
+    E.PLOT_MOTOR_CMD,
+    E.PLOT_SATURATED,
 )
 VEHICLE_SERIES = (E.PLOT_BODY_RATE, E.PLOT_VELOCITY, E.PLOT_MOTOR_ACTUAL)
 
@@ -88,10 +94,28 @@ def flight(tmp_path_factory, _sitl_pool) -> dict:
     instance = _sitl_pool.take()
     try:
         r = subprocess.run(
-            [str(COMPANION), "demo", "--lockstep", "--duration", str(MISSION_S), "--instance", str(instance),
-             "--rerun", "save", str(out / "flight.rrd"), "--recording-id", RECORDING_ID,
-             "--report", str(out / "report.json"), "--vehicle-log", str(out / "vehicle.log")],
-            capture_output=True, text=True, timeout=300, cwd=out,
+            [
+                str(COMPANION),
+                "demo",
+                "--lockstep",
+                "--duration",
+                str(MISSION_S),
+                "--instance",
+                str(instance),
+                "--rerun",
+                "save",
+                str(out / "flight.rrd"),
+                "--recording-id",
+                RECORDING_ID,
+                "--report",
+                str(out / "report.json"),
+                "--vehicle-log",
+                str(out / "vehicle.log"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=out,
         )
     finally:
         _sitl_pool.give_back(instance)
@@ -188,9 +212,23 @@ def test_events_armed_mode_changes_and_phases(flight):
     ts = [t for t, _, _ in ev_c]
     assert ts == sorted(ts)
     assert texts[0].startswith("heartbeat: AUTO.LOITER, disarmed")  # what the vehicle was in at the start
-    for expected in ("phase prestream", "phase offboard", "heartbeat: mode OFFBOARD", "vehicle in OFFBOARD",
-                     "phase arm", "vehicle armed", "heartbeat: armed", "phase takeoff", "phase settle",
-                     "phase mission", "phase land", "landed", "phase disarm", "vehicle disarmed", "phase done"):
+    for expected in (
+        "phase prestream",
+        "phase offboard",
+        "heartbeat: mode OFFBOARD",
+        "vehicle in OFFBOARD",
+        "phase arm",
+        "vehicle armed",
+        "heartbeat: armed",
+        "phase takeoff",
+        "phase settle",
+        "phase mission",
+        "phase land",
+        "landed",
+        "phase disarm",
+        "vehicle disarmed",
+        "phase done",
+    ):
         assert expected in texts, (expected, texts)
     order = [texts.index(x) for x in ("phase offboard", "vehicle armed", "phase mission", "phase land", "phase done")]
     assert order == sorted(order)
@@ -224,8 +262,9 @@ def test_headless_viewer_shows_the_real_flight(flight):
         early = viewer.screenshot(ARTIFACTS / "real_flight_ghost.png", time_s=rep["mission_start_t"] + 0.5)
         assert early.view_problems == []
         # in the air, 4 s into the helix
-        res = viewer.screenshot(png, time_s=rep["mission_start_t"] + 4.0, view_shots=[VIEW_3D_NAME],
-                                hide_side_panels=False)  # already hidden by the first shot (a toggle)
+        res = viewer.screenshot(
+            png, time_s=rep["mission_start_t"] + 4.0, view_shots=[VIEW_3D_NAME], hide_side_panels=False
+        )  # already hidden by the first shot (a toggle)
     assert len(res.store_ids) == 1 and res.store_ids[0].endswith(f":{RECORDING_ID}")  # one flight of both files
     t_end = max(t[-1] for role in ("companion", "vehicle") for t in flight[role]["times"].values())
     assert res.timeline_range_s[0] == pytest.approx(0.0, abs=1e-9)  # the first event
@@ -254,8 +293,20 @@ def test_fly_records_the_received_state_when_the_vehicle_records_nothing(sitl_ve
     (NaN), the thrust is there."""
     vehicle = sitl_vehicle(scenario="paper-helix", lockstep=True)
     rrd = tmp_path / "fly.rrd"
-    run = sitl_companion(vehicle, "fly", "--lockstep", "--mode", "attitude", "--duration", "2", "--rerun", "save",
-                         str(rrd), "--recording-id", "fly-alone")
+    run = sitl_companion(
+        vehicle,
+        "fly",
+        "--lockstep",
+        "--mode",
+        "attitude",
+        "--duration",
+        "2",
+        "--rerun",
+        "save",
+        str(rrd),
+        "--recording-id",
+        "fly-alone",
+    )
     assert run.wait(240) == 0, run.stderr()[-3000:]
     rep = run.report()
     d = read_rrd(rrd)
