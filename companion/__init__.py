@@ -2,9 +2,10 @@
 
 Modules, one job each (frames NED/FRD, SI units; MAVLink units only in ``link``):
 
-* :mod:`companion.urls`: MAVSDK-style connection URLs -> pymavlink device strings.
-* :mod:`companion.link`: the MAVLink 2 connection (heartbeats, stream requests, the
-  freshest state, COMMAND_ACK/STATUSTEXT events, set-point messages).
+* :mod:`companion.urls`: MAVSDK-style connection URLs (parsed; pymavlink device strings for TCP/serial).
+* :mod:`companion.link`: the MAVLink 2 connection, a package with one module per job: transport
+  (UDP socket, the vehicle's address), signing gate, decode and dispatch (one table by message
+  id), STATUSTEXT assembly, sending (heartbeat, commands, set-points).
 * :mod:`companion.state_estimate`: the state the controllers see.
 * :mod:`companion.control`: the control laws (reference, position loop, attitude laws).
 * :mod:`companion.control_stack`: one control step per output mode (pure).
@@ -18,9 +19,8 @@ Modules, one job each (frames NED/FRD, SI units; MAVLink units only in ``link``)
 * :mod:`companion.daemon`: ``companion run`` (UNIX-socket commands, reconnects).
 * :mod:`companion.report`: the JSON summary and the printed table.
 * :mod:`companion.offboard`: a library class to stream attitude set-points from user code.
-* :mod:`companion.sitl`, :mod:`companion.pytest_plugin`: the bundled vehicle as a child
-  process, and pytest fixtures for SITL flight tests.
-* :mod:`companion.cli`: ``companion run|fly|demo|ctl``.
+* :mod:`companion.cli`: ``companion run|fly|demo|ctl`` (``demo`` starts the bundled vehicle through
+  :mod:`geopid.sitl`, the one process launcher, which also holds the pytest fixtures).
 
-``companion`` never imports ``sim_bridge``: the two meet only over MAVLink (docs/CONTRACTS.md).
+``companion`` never imports ``sim_bridge``: the two meet only over MAVLink (docs/ARCHITECTURE.md section 1).
 """

@@ -80,7 +80,7 @@ class _Parser(HintingParser):
 
 
 def _instance(text: str) -> int:
-    from companion.sitl import MAX_INSTANCE
+    from geopid.sitl.ports import MAX_INSTANCE
 
     try:
         i = int(text)
@@ -109,7 +109,9 @@ def _mode(text: str) -> OutputMode:
     except ValueError as exc:
         import difflib
 
-        close = difflib.get_close_matches(str(text).lower(), [m.value for m in OutputMode], n=1, cutoff=0.5)
+        close = difflib.get_close_matches(
+            str(text).lower(), [m.value for m in OutputMode.link_modes()], n=1, cutoff=0.5
+        )
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise argparse.ArgumentTypeError(str(exc).replace("--mode: ", "") + hint) from None
 
@@ -156,7 +158,7 @@ def _common(
         nargs="+",
         default=[rerun_default],
         metavar="SPEC",
-        help=f"flightview sink: off, auto, spawn, serve, save PATH.rrd, connect URL; "
+        help=f"rerun sink: off, auto, spawn, serve, save PATH.rrd, connect URL; "
         f"combine with '+' (default {rerun_default})",
     )
     p.add_argument(
@@ -197,7 +199,7 @@ def _common(
         help="nothing from the vehicle's autopilot (heartbeat or any other message) for this long = "
         "vehicle lost (default 3)",
     )
-    p.add_argument("--recording-id", default=None, help="flightview recording id (share it with the vehicle)")
+    p.add_argument("--recording-id", default=None, help="rerun recording id (share it with the vehicle)")
     add_signing_key_option(p, "sign what we send, accept only correctly signed vehicle messages")
     p.add_argument("--quiet", action="store_true", help="only warnings, errors and the summary")
 
@@ -312,7 +314,9 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
         recording_summary,
         vehicle_sink_spec,
     )
-    from companion.sitl import MAX_INSTANCE, VehicleProcess, find_free_instance, instance_free, instance_ports
+    from geopid.sitl.instances import InstanceLease, allocate
+    from geopid.sitl.ports import MAX_INSTANCE, instance_free, instance_ports
+    from geopid.sitl.processes import VehicleProcess
     from geopid.view import new_recording_id, parse_sink_spec
     from geopid.view.sinks import expand_path
 
@@ -320,6 +324,7 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
     check_rerun_spec(opts.rerun, SessionError)
     _sc, airframe = load_setup(opts)
     opts.recording_id = opts.recording_id or new_recording_id()
+    lease: InstanceLease | None = None  # held while our vehicle lives: no other launcher takes its ports
     if ns.instance is not None:
         if not 0 <= ns.instance < MAX_INSTANCE:
             raise SessionError(f"--instance: must be in 0..{MAX_INSTANCE - 1}, got {ns.instance}")
@@ -331,7 +336,8 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
             )
         instance = ns.instance
     else:
-        instance = find_free_instance(0)
+        lease = allocate(0)
+        instance = lease.instance
     opts.url = f"udpin://127.0.0.1:{14540 + instance}"
     log = ns.vehicle_log or Path("out/demo") / f"sim-bridge-{instance}.log"
     # The summary is printed (and written) here, once the vehicle's file is closed too.
@@ -408,6 +414,8 @@ def _cmd_demo(ns: argparse.Namespace, interrupt: Interrupt) -> int:
     finally:
         if not vehicle_stopped:
             vehicle.stop(timeout=15.0)
+        if lease is not None:
+            lease.release()
         if recorder is not None:
             recorder.close()
 

@@ -1,45 +1,55 @@
-"""One control step of the companion: state + reference sample in, set-point out.
+"""One control step: state + reference sample in, set-point out; the one place the step is composed.
 
-Pure computation (no sockets, no clocks, no logging): the loop drivers in
-:mod:`companion.loop` call :meth:`ControlStack.step` once per tick and send
-what it returns.
+Pure computation (no sockets, no clocks, no logging): the companion's loop drivers
+(:mod:`companion.loop`) call :meth:`ControlStack.step` once per tick and send what it
+returns; the in-process flights (``geopid.lab.offline.run_flight``: the paper study, the
+bench, the tests) call the same method and hold its set-point on the plant.
 
-Per mode (:mod:`companion.outputs`):
+Every mode runs ``PositionController`` (thrust ``f`` and ``R_d``) -> attitude reference
+(``Omega_d``, ``dOmega_d`` as the scenario's ``reference.omega_d`` asks: the paper's finite
+difference at the control period, or differential flatness; ``R_d`` is the position
+loop's, tilt-limited, in both) and then its own output stage, one entry of
+:data:`_OUTPUTS` per :class:`~companion.outputs.OutputMode`:
 
-* ``motors``: ``PositionController`` (thrust ``f`` and ``R_d``) -> attitude
-  reference (``Omega_d``, ``dOmega_d`` as the scenario's ``reference.omega_d`` asks:
-  the paper's finite difference at the control period, or differential
-  flatness) -> the scenario's attitude law (``make_attitude_controller``, the
-  geometric PID) -> ``mixer.allocation.Allocator`` (torque and thrust limited to
-  what the rotors deliver; its ``saturated`` flag goes back to the attitude law's
-  anti-windup on the next step) -> rotor commands ``u``.
-* ``attitude``: position loop and attitude reference as above; the set-point is
-  ``(q(R_d), Omega_d, f normalized)``.
-* ``rates``: position loop and attitude reference; ``GeometricRateLaw`` turns the
-  attitude error into body rates; the set-point is ``(rates, f normalized)``.
+* ``wrench``: the scenario's attitude law (``companion.control.attitude.registry``)
+  -> ``(f, tau)`` as they are (:class:`~companion.outputs.WrenchSetpoint`).
+* ``motors``: the attitude law -> ``mixer.allocation.Allocator`` (torque and thrust
+  limited to what the rotors deliver; its ``saturated`` flag goes back to the attitude
+  law's anti-windup on the next step) -> rotor commands ``u``.
+* ``attitude``: ``(q(R_d), Omega_d, f normalized)``.
+* ``rates``: ``GeometricRateLaw`` turns the attitude error into body rates;
+  ``(rates, f normalized)``.
+
+With a law whose registry entry has ``fast=True`` (the geometric PID and PD), the two
+law modes run the float fast path (:meth:`ControlStack._step_fast`): the same calls in
+their float forms, bit-identical set-point, thrust, torques, ``R_d``, ``Omega_d``,
+``dOmega_d`` and integrator (``tests/geopid/lab/test_perf_equivalence.py``).
 
 The errors of ARCHITECTURE.md section 8 are computed here for every mode, against the
-companion's own ``R_d`` and ``Omega_d``: ``Q = R_d^T R``, ``omega = Omega - Q^T Omega_d``,
-position error ``b - b_d``. The torque ``tau`` is known only in motors mode (it is
-the allocator's delivered torque); in the attitude modes it is computed onboard.
+companion's own ``R_d`` and ``Omega_d``: ``Q = R_d^T R``, its angle
+(``geopid.so3.angle``), ``omega = Omega - Q^T Omega_d``, position error ``b - b_d``.
+The torque ``tau`` is known only in the law modes; in the attitude modes it is
+computed onboard.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.control.attitude import make_attitude_controller
-from companion.control.attitude.geometric_pid import GeometricPID
+from companion.control.attitude import AttitudeController, make_attitude_controller
+from companion.control.attitude.registry import attitude_law, law_of
 from companion.control.attitude_reference import (
     AnalyticAttitudeReference,
     AttitudeReference,
     FiniteDifferenceAttitudeReference,
 )
-from companion.control.position import PositionController
+from companion.control.position import PositionController, PositionOutput
 from companion.control.reference import ReferenceSample
 from companion.outputs import (
     AttitudeSetpoint,
@@ -48,10 +58,11 @@ from companion.outputs import (
     OutputMode,
     Setpoint,
     ThrustMapping,
+    WrenchSetpoint,
 )
-from companion.state_estimate import StateEstimate
+from companion.state_estimate import KinematicState, StateEstimate
 from geopid.scenario import Scenario
-from geopid.so3 import quat_from_matrix
+from geopid.so3 import angle, angle_entries, quat_from_matrix
 from mixer.airframe import Airframe
 from mixer.allocation import Allocator
 
@@ -63,49 +74,184 @@ class ControlOutput:
     """What one control step produced.
 
     Attributes:
-        setpoint: what to send (:class:`MotorSetpoint` or :class:`AttitudeSetpoint`).
-        thrust_n: collective thrust demand (N, along body -z) after limits.
-        torque: (3,) torque the rotors deliver (N m, body FRD), motors mode; else None.
-        torque_demand: (3,) the attitude law's demand before allocation (N m), motors mode; else None.
-        R_d: (3, 3) desired attitude; Omega_d: (3,) desired rate (rad/s, desired body frame).
+        setpoint: what to send or hold (the mode's set-point type, :mod:`companion.outputs`).
+        thrust_n: collective thrust (N, along body -z) after the output stage's limits
+            (motors: what the rotors deliver; attitude modes: the normalized thrust in N).
+        thrust_demand: the position loop's thrust ``f`` (N) before the output stage.
+        torque: (3,) torque the output stage delivers (N m, body FRD): the allocator's in
+            motors mode, the demand in wrench mode; None in the attitude modes.
+        torque_demand: (3,) the attitude law's demand (N m); None in the attitude modes.
+        R_d: (3, 3) desired attitude. Omega_d, dOmega_d: (3,) desired rate (rad/s) and its
+            derivative (rad/s^2), desired body frame.
         attitude_error: angle of ``Q = R_d^T R`` (rad).
         omega_error: (3,) ``Omega - Q^T Omega_d`` (rad/s, body FRD).
         position_error: (3,) ``b - b_d`` (m, NED).
         position_d: (3,) ``b_d`` (m, NED).
-        saturated: an allocator, thrust or rate limit acted on this step.
-        integrator: (3,) the attitude law's integrator state (motors mode), else None.
+        position_saturated: the position loop's tilt or thrust limit acted.
+        actuator_saturated: the output stage's limit acted (the allocator in motors mode,
+            the flag the attitude law's anti-windup gets next step; the thrust clip or a
+            rate limit in the attitude modes; never in wrench mode).
+        saturated: either of the two.
+        integrator: (3,) the integrator state the attitude law used for this torque, else None.
     """
+
+    setpoint: Setpoint
+    thrust_n: float
+    thrust_demand: float
+    torque: Array | None
+    torque_demand: Array | None
+    R_d: Array
+    Omega_d: Array
+    dOmega_d: Array
+    attitude_error: float
+    omega_error: Array
+    position_error: Array
+    position_d: Array
+    position_saturated: bool
+    actuator_saturated: bool
+    saturated: bool
+    integrator: Array | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class _Stage:
+    """What an output stage produced from ``(f, R_d, Omega_d)`` (see :data:`_OUTPUTS`)."""
 
     setpoint: Setpoint
     thrust_n: float
     torque: Array | None
     torque_demand: Array | None
-    R_d: Array
-    Omega_d: Array
-    attitude_error: float
-    omega_error: Array
-    position_error: Array
-    position_d: Array
     saturated: bool
-    integrator: Array | None = None
+    integrator: Array | None
 
 
-def _angle_of(Q: Array) -> float:
-    c = 0.5 * (float(Q[0, 0] + Q[1, 1] + Q[2, 2]) - 1.0)
-    return math.acos(max(-1.0, min(1.0, c)))
+_ABSENT = object()
 
 
 def _integrator_of(law: object) -> Array | None:
     """The integrator state the attitude law used for its latest torque (its diagnostics' ``integrator``)."""
-    fast = getattr(type(law), "integrator_used", None)
-    if fast is not None:
-        return law.integrator_used  # type: ignore[attr-defined]
-    diag = law.last  # type: ignore[attr-defined]
+    used = getattr(law, "integrator_used", _ABSENT)
+    if used is not _ABSENT:
+        return None if used is None else np.asarray(used, dtype=float)
+    diag = getattr(law, "last", None)
     return None if diag is None else np.asarray(diag.integrator, dtype=float)
 
 
+# --------------------------------------------------------------------------
+# The output stages, one per mode
+# --------------------------------------------------------------------------
+
+
+def _wrench(cs: ControlStack, state: KinematicState, ref: AttitudeReference, f: float, h: float) -> _Stage:
+    law = cs.attitude
+    assert law is not None
+    tau = np.asarray(law.update(state.R, state.omega, ref, h, saturated=False), dtype=float)
+    return _Stage(WrenchSetpoint(f, tau), f, tau, tau, False, _integrator_of(law))
+
+
+def _motors(cs: ControlStack, state: KinematicState, ref: AttitudeReference, f: float, h: float) -> _Stage:
+    law, alloc = cs.attitude, cs.allocator
+    assert law is not None and alloc is not None
+    tau = law.update(state.R, state.omega, ref, h, saturated=cs._saturated)
+    res = alloc.allocate(tau, f)
+    cs._saturated = bool(res.saturated)
+    return _Stage(
+        MotorSetpoint(np.asarray(res.commands, dtype=float)),
+        float(res.thrust),
+        np.asarray(res.torque, dtype=float),
+        np.asarray(tau, dtype=float),
+        cs._saturated,
+        _integrator_of(law),
+    )
+
+
+def _normalized(cs: ControlStack, f: float) -> tuple[float, float, bool]:
+    assert cs.thrust_map is not None
+    thrust, clipped = cs.thrust_map.normalize(f)
+    return thrust, cs.thrust_map.newtons(thrust), clipped
+
+
+def _attitude(cs: ControlStack, state: KinematicState, ref: AttitudeReference, f: float, h: float) -> _Stage:
+    thrust, thrust_n, clipped = _normalized(cs, f)
+    sp = AttitudeSetpoint(quat_from_matrix(ref.R_d), np.asarray(ref.Omega_d, dtype=float), thrust)
+    return _Stage(sp, thrust_n, None, None, clipped, None)
+
+
+def _rates(cs: ControlStack, state: KinematicState, ref: AttitudeReference, f: float, h: float) -> _Stage:
+    thrust, thrust_n, clipped = _normalized(cs, f)
+    rates, limited = cs.rate_law.update(state.R, ref.R_d, ref.Omega_d)
+    sp = AttitudeSetpoint(np.array((1.0, 0.0, 0.0, 0.0)), rates, thrust, rates_only=True)
+    return _Stage(sp, thrust_n, None, None, clipped or limited, None)
+
+
+def _wrench_floats(cs: ControlStack, t0: float, t1: float, t2: float, f: float) -> tuple[Setpoint, float, Array, bool]:
+    tau = np.array((t0, t1, t2))
+    return WrenchSetpoint(f, tau), f, tau, False
+
+
+def _motors_floats(cs: ControlStack, t0: float, t1: float, t2: float, f: float) -> tuple[Setpoint, float, Array, bool]:
+    assert cs.allocator is not None
+    u, torque, thrust_n, sat = cs.allocator.allocate_fast(t0, t1, t2, f)
+    return MotorSetpoint(u), thrust_n, torque, sat
+
+
+def _idle_motors(cs: ControlStack, state: StateEstimate | None) -> Setpoint:
+    return MotorSetpoint(np.zeros(cs.airframe.n_rotors))
+
+
+def _idle_wrench(cs: ControlStack, state: StateEstimate | None) -> Setpoint:
+    return WrenchSetpoint(0.0, np.zeros(3))
+
+
+def _idle_attitude(cs: ControlStack, state: StateEstimate | None) -> Setpoint:
+    yaw = 0.0 if state is None else state.yaw  # hold the current heading, level
+    q = np.array((math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)))
+    return AttitudeSetpoint(q, np.zeros(3), 0.0)
+
+
+def _idle_rates(cs: ControlStack, state: StateEstimate | None) -> Setpoint:
+    return AttitudeSetpoint(np.array((1.0, 0.0, 0.0, 0.0)), np.zeros(3), 0.0, rates_only=True)
+
+
+Stage = Callable[["ControlStack", KinematicState, AttitudeReference, float, float], _Stage]
+FloatStage = Callable[["ControlStack", float, float, float, float], tuple[Setpoint, float, Array, bool]]
+Idle = Callable[["ControlStack", StateEstimate | None], Setpoint]
+
+
+@dataclass(frozen=True)
+class _Output:
+    """One output mode's stage in the control step.
+
+    Attributes:
+        law: the mode runs the attitude law (the stack builds it).
+        allocator: the mode runs the allocator.
+        normalized: the mode sends PX4's normalized thrust (the stack builds a ``ThrustMapping``).
+        stage: ``(stack, state, attitude reference, f, dt) -> _Stage`` (the generic path).
+        fast: the float form of the stage after the law (``(stack, tau0, tau1, tau2, f) ->
+            (set-point, thrust N, delivered torque, saturated)``) for the fast path, or None.
+        idle: the harmless set-point for the ground and the handshake.
+    """
+
+    law: bool
+    allocator: bool
+    normalized: bool
+    stage: Stage
+    fast: FloatStage | None
+    idle: Idle
+
+
+#: The output stage of each mode (adding a mode: its ``OutputMode`` + ``MODE_INFO`` entry in
+#: :mod:`companion.outputs`, its set-point type if new, and one entry here).
+_OUTPUTS: dict[OutputMode, _Output] = {
+    OutputMode.WRENCH: _Output(True, False, False, _wrench, _wrench_floats, _idle_wrench),
+    OutputMode.MOTORS: _Output(True, True, False, _motors, _motors_floats, _idle_motors),
+    OutputMode.ATTITUDE: _Output(False, False, True, _attitude, None, _idle_attitude),
+    OutputMode.RATES: _Output(False, False, True, _rates, None, _idle_rates),
+}
+
+
 class ControlStack:
-    """The companion's controllers for one output mode (see module docstring).
+    """The controllers of one output mode (see module docstring).
 
     Args:
         scenario: the validated scenario (gains, attitude law, ``reference.omega_d``, airmode).
@@ -115,20 +261,33 @@ class ControlStack:
             integration step of the attitude law.
         hover_thrust: the vehicle's normalized hover thrust; None derives it from the airframe.
         rate_law: the rates-mode law (default :class:`GeometricRateLaw` with PX4's gains).
+        attitude: an attitude law object to fly instead of ``control.attitude`` (any
+            that follows ``AttitudeController``: ``update(R, Omega, ref, dt, saturated)``);
+            the law modes only.
+        fast_path: run the float fast path when the law has one (default); False: always
+            the generic path (the modules' public calls; for the equivalence tests and the bench).
+
+    Raises:
+        ScenarioError: ``control.attitude`` is not a registered law (law modes).
+        ValueError: a value the components refuse.
     """
 
     def __init__(
         self,
         scenario: Scenario,
         airframe: Airframe,
-        mode: OutputMode,
+        mode: OutputMode | str,
         dt: float,
         hover_thrust: float | None = None,
         rate_law: GeometricRateLaw | None = None,
+        attitude: Any = None,
+        fast_path: bool = True,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"control period dt (s): must be > 0, got {dt!r}")
         self.mode = OutputMode(mode)
+        out = _OUTPUTS[self.mode]
+        self._output = out
         self.dt = float(dt)
         self.airframe = airframe
         ctl = scenario.control
@@ -138,15 +297,29 @@ class ControlStack:
             pg = ctl.position_gains
             self._analytic = AnalyticAttitudeReference(airframe.mass, airframe.gravity, pg.P, pg.L_v, mode="feedback")
         self._fd = FiniteDifferenceAttitudeReference(self.dt)
-        self.attitude = make_attitude_controller(ctl, airframe) if self.mode is OutputMode.MOTORS else None
-        self.allocator = Allocator(airframe, airmode=ctl.airmode) if self.mode is OutputMode.MOTORS else None
-        self.thrust_map = ThrustMapping(airframe, hover_thrust)
+        self.attitude: AttitudeController | None = None
+        fast = False
+        if out.law:
+            if attitude is None:
+                fast = attitude_law(ctl.attitude).fast
+                self.attitude = make_attitude_controller(ctl, airframe)
+            else:
+                if not callable(getattr(attitude, "update", None)):
+                    raise ValueError(
+                        f"attitude: expected an object with update(R, Omega, ref, dt, saturated), got {attitude!r}"
+                    )
+                entry = law_of(attitude)
+                fast = entry is not None and entry.fast
+                self.attitude = attitude
+        elif attitude is not None:
+            raise ValueError(f"attitude: the {self.mode.value!r} mode runs no attitude law on the companion")
+        self.allocator = Allocator(airframe, airmode=ctl.airmode) if out.allocator else None
+        self.thrust_map = ThrustMapping(airframe, hover_thrust) if out.normalized else None
         self.rate_law = rate_law or GeometricRateLaw()
         self._saturated = False
-        self._idle_motors = np.zeros(airframe.n_rotors)
-        # Motors mode with the geometric PID: the fused float path (:meth:`_step_motors`),
-        # the same arithmetic as the modules' public calls without their per-call arrays.
-        self._fast = self.mode is OutputMode.MOTORS and type(self.attitude) is GeometricPID
+        # The float path (:meth:`_step_fast`): the same arithmetic as the modules' public
+        # calls without their per-call arrays, for a law registered with a fast path.
+        self._fast = fast_path and fast and out.fast is not None
 
     def reset_reference(self) -> None:
         """Forget the ``Omega_d`` finite-difference history (next step: ``Omega_d = 0``)."""
@@ -155,88 +328,72 @@ class ControlStack:
     def reset(self) -> None:
         """Forget all controller state (integrator, ``Omega_d`` history, anti-windup flag)."""
         self._fd.reset()
-        if self.attitude is not None:
-            self.attitude.reset()
+        reset = getattr(self.attitude, "reset", None)
+        if callable(reset):
+            reset()
         self._saturated = False
 
-    def _attitude_reference(self, state: StateEstimate, ref: ReferenceSample, pos: object) -> AttitudeReference:
+    def _attitude_reference(
+        self, state: KinematicState, ref: ReferenceSample, pos: PositionOutput
+    ) -> AttitudeReference:
         if self.omega_d_method == "analytic":
             ar = self._analytic.update(
-                ref,
-                A=pos.A,
-                R=state.R,
-                omega=state.omega,  # type: ignore[attr-defined]
-                velocity=state.velocity,
-                thrust=pos.thrust,
-            )  # type: ignore[attr-defined]
-            return AttitudeReference(pos.R_d, ar.Omega_d, ar.dOmega_d)  # type: ignore[attr-defined]
-        return self._fd.update(pos.R_d)  # type: ignore[attr-defined]
+                ref, A=pos.A, R=state.R, omega=state.omega, velocity=state.velocity, thrust=pos.thrust
+            )
+            return AttitudeReference(pos.R_d, ar.Omega_d, ar.dOmega_d)
+        return self._fd.update(pos.R_d)
 
-    def step(self, state: StateEstimate, ref: ReferenceSample, dt: float | None = None) -> ControlOutput:
+    def step(self, state: KinematicState, ref: ReferenceSample, dt: float | None = None) -> ControlOutput:
         """One control step for ``state`` against the reference sample ``ref``.
 
-        ``dt`` (s): the time since the previous step's state (default: the nominal period);
-        it is the finite-difference step of ``Omega_d`` and the integration step of the
-        attitude law (real time steps on each new state sample, whose spacing the vehicle sets).
+        Args:
+            state: the measured state (``position``, ``velocity`` (3,) m, m/s world NED;
+                ``R`` (3, 3) body FRD to world NED; ``omega`` (3,) rad/s body FRD): a
+                :class:`~companion.state_estimate.StateEstimate` or any object with those.
+            ref: the reference sample at the state's time.
+            dt: the time (s) since the previous step's state (default: the nominal period);
+                the finite-difference step of ``Omega_d`` and the integration step of the
+                attitude law (real time steps on each new state sample, whose spacing the
+                vehicle sets).
         """
         h = self.dt if dt is None else float(dt)
         self._fd.h = h
         if self._fast:
-            return self._step_motors(state, ref, h)
+            return self._step_fast(state, ref, h)
         pos = self.position.update(state.position, state.velocity, state.R, ref)
         att_ref = self._attitude_reference(state, ref, pos)
-        R, R_d, Om_d = state.R, att_ref.R_d, att_ref.Omega_d
-        Q = R_d.T @ R
-        omega_err = state.omega - Q.T @ Om_d
-        saturated = pos.saturated.any
-        torque = None
-        tau_demand = None
-        integrator = None
-        if self.mode is OutputMode.MOTORS:
-            assert self.attitude is not None and self.allocator is not None
-            tau = self.attitude.update(R, state.omega, att_ref, h, saturated=self._saturated)
-            res = self.allocator.allocate(tau, pos.thrust)
-            self._saturated = bool(res.saturated)
-            saturated = saturated or res.saturated
-            torque = np.asarray(res.torque, dtype=float)
-            tau_demand = np.asarray(tau, dtype=float)
-            integrator = _integrator_of(self.attitude)
-            sp: Setpoint = MotorSetpoint(np.asarray(res.commands, dtype=float))
-            thrust_n = float(res.thrust)
-        else:
-            thrust, clipped = self.thrust_map.normalize(pos.thrust)
-            saturated = saturated or clipped
-            thrust_n = self.thrust_map.newtons(thrust)
-            if self.mode is OutputMode.ATTITUDE:
-                sp = AttitudeSetpoint(quat_from_matrix(R_d), np.asarray(Om_d, dtype=float), thrust)
-            else:
-                rates, limited = self.rate_law.update(R, R_d, Om_d)
-                saturated = saturated or limited
-                sp = AttitudeSetpoint(np.array((1.0, 0.0, 0.0, 0.0)), rates, thrust, rates_only=True)
+        R_d, Om_d = att_ref.R_d, att_ref.Omega_d
+        Q = R_d.T @ state.R
+        out = self._output.stage(self, state, att_ref, pos.thrust, h)
+        pos_sat = pos.saturated.any
         return ControlOutput(
-            setpoint=sp,
-            thrust_n=thrust_n,
-            torque=torque,
-            torque_demand=tau_demand,
+            setpoint=out.setpoint,
+            thrust_n=out.thrust_n,
+            thrust_demand=pos.thrust,
+            torque=out.torque,
+            torque_demand=out.torque_demand,
             R_d=R_d,
             Omega_d=np.asarray(Om_d, dtype=float),
-            attitude_error=_angle_of(Q),
-            omega_error=omega_err,
+            dOmega_d=np.asarray(att_ref.dOmega_d, dtype=float),
+            attitude_error=angle(Q),
+            omega_error=state.omega - Q.T @ Om_d,
             position_error=state.position - ref.position,
             position_d=np.asarray(ref.position, dtype=float),
-            saturated=bool(saturated),
-            integrator=integrator,
+            position_saturated=pos_sat,
+            actuator_saturated=out.saturated,
+            saturated=pos_sat or out.saturated,
+            integrator=out.integrator,
         )
 
-    def _step_motors(self, state: StateEstimate, ref: ReferenceSample, h: float) -> ControlOutput:
-        """:meth:`step` in motors mode with the geometric PID, on floats (the hot path).
+    def _step_fast(self, state: KinematicState, ref: ReferenceSample, h: float) -> ControlOutput:
+        """:meth:`step` in a law mode with a fast-path law, on floats (the hot path).
 
         The same calls as the generic path in their float forms
         (``PositionController.solve``, ``FiniteDifferenceAttitudeReference.update_floats``,
-        ``GeometricPID.update_floats``, ``Allocator.allocate_fast``): the set-point, thrust,
-        torques, ``R_d``, ``Omega_d`` and integrator are bit-identical to it. The errors reuse
-        the PID's ``Q = R_d^T R`` and ``omega`` (its plain-float products; the generic path's
-        numpy products may differ from them in the last bit).
+        the law's ``update_floats``, ``Allocator.allocate_fast``): the set-point, thrusts,
+        torques, ``R_d``, ``Omega_d``, ``dOmega_d`` and integrator are bit-identical to it.
+        The errors reuse the law's ``Q = R_d^T R`` and ``omega`` (its plain-float products;
+        the generic path's numpy products may differ from them in the last bit).
         """
         R = state.R
         rl = R.tolist()
@@ -246,29 +403,35 @@ class ControlStack:
         R_d = np.array(rows)
         if self.omega_d_method == "analytic":
             ar = self._analytic.update(ref, A=np.array(A), R=R, omega=state.omega, velocity=state.velocity, thrust=f)
-            Om_d = ar.Omega_d
-            om, dom = Om_d.tolist(), ar.dOmega_d.tolist()
+            Om_d, dOm_d = ar.Omega_d, ar.dOmega_d
+            om, dom = Om_d.tolist(), dOm_d.tolist()
         else:
             om, dom = self._fd.update_floats(R_d)
-            Om_d = np.array(om)
-        law: GeometricPID = self.attitude  # type: ignore[assignment]
+            Om_d, dOm_d = np.array(om), np.array(dom)
+        law: Any = self.attitude  # a FloatAttitudeLaw (its registry entry says fast=True)
         out = law.update_floats(rl, state.omega.tolist(), rows, om, dom, h, self._saturated)
         t0, t1, t2 = out[0], out[1], out[2]
-        u, torque, thrust_n, alloc_sat = self.allocator.allocate_fast(t0, t1, t2, f)  # type: ignore[union-attr]
-        self._saturated = alloc_sat
-        c = 0.5 * (out[6] + out[10] + out[14] - 1.0)  # angle of Q, as _angle_of
+        stage = self._output.fast
+        assert stage is not None
+        sp, thrust_n, torque, act_sat = stage(self, t0, t1, t2, f)
+        self._saturated = act_sat
+        pos_sat = bool(tilted or low or high)
         return ControlOutput(
-            setpoint=MotorSetpoint(u),
+            setpoint=sp,
             thrust_n=thrust_n,
+            thrust_demand=f,
             torque=torque,
             torque_demand=np.array((t0, t1, t2)),
             R_d=R_d,
             Omega_d=Om_d,
-            attitude_error=math.acos(max(-1.0, min(1.0, c))),
+            dOmega_d=dOm_d,
+            attitude_error=angle_entries(*out[6:15]),
             omega_error=np.array(out[15:18]),
             position_error=state.position - ref.position,
             position_d=np.asarray(ref.position, dtype=float),
-            saturated=bool(tilted or low or high or alloc_sat),
+            position_saturated=pos_sat,
+            actuator_saturated=act_sat,
+            saturated=pos_sat or act_sat,
             integrator=law.integrator_used,
         )
 
@@ -279,10 +442,4 @@ class ControlStack:
         PX4 needs a set-point stream before it accepts OFFBOARD (and ignores its
         outputs while disarmed).
         """
-        if self.mode is OutputMode.MOTORS:
-            return MotorSetpoint(self._idle_motors.copy())
-        if self.mode is OutputMode.ATTITUDE:
-            yaw = 0.0 if state is None else state.yaw
-            q = np.array((math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)))
-            return AttitudeSetpoint(q, np.zeros(3), 0.0)
-        return AttitudeSetpoint(np.array((1.0, 0.0, 0.0, 0.0)), np.zeros(3), 0.0, rates_only=True)
+        return self._output.idle(self, state)

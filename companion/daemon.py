@@ -48,9 +48,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20 import common as M
+
 from companion import console
 from companion.flight import Flight, TickOutput
-from companion.link import LinkError, MavLink
+from companion.link import LinkError, MavLink, text_rate_limit
 from companion.loop import Interrupt
 from companion.memory import release_free_heap
 from companion.outputs import OutputMode
@@ -69,7 +71,7 @@ from geopid.scenario import ScenarioError
 
 
 def default_control_path(url_port: int | None = None) -> Path:
-    """``$XDG_RUNTIME_DIR/companion-PORT.sock``, else ``/tmp/companion-UID-PORT.sock``."""
+    """``$XDG_RUNTIME_DIR/companion-PORT.sock``, else ``/tmp/companion-UID-PORT.sock`` (a run-time default, the same for ``run`` and ``ctl``)."""
     tag = str(url_port) if url_port else "0"
     base = os.environ.get("XDG_RUNTIME_DIR")
     if base and os.path.isdir(base):
@@ -199,7 +201,7 @@ class Daemon:
         self._pending_fly: FlyOptions | None = None
         self._quit = False
         self._reader = False
-        self._texts = console.RateLimit(5.0, 20)  # vehicle warnings while idle (as companion.flight)
+        self._texts = text_rate_limit()  # vehicle warnings while idle (as companion.flight)
 
     # -- replies -----------------------------------------------------------------------------
 
@@ -419,7 +421,7 @@ class Daemon:
         else:
             self.link.pump(timeout=0.05)
         for ev in self.link.drain_events():
-            if ev.kind == "text" and ev.severity <= 4 and self._texts.allow(ev.received):
+            if ev.kind == "text" and ev.severity <= M.MAV_SEVERITY_WARNING and self._texts.allow(ev.received):
                 held = self._texts.take_held()
                 console.warn(f"vehicle says {ev.describe()}" + (f" ({held} more not shown)" if held else ""))
         self._drain(server)

@@ -4,14 +4,14 @@
 control tick. It decides, from the state and the vehicle's status, what set-point
 to send (or none: the stream stops), which commands to send, and keeps the
 mission metrics. It does no I/O itself: it returns a :class:`TickOutput` and the
-driver sends it; the flight recorder (``flightview``) only queues.
+driver sends it; the flight recorder (``geopid.view``) only queues.
 
 Safety (see :mod:`companion.safety`): a stale state or a lost vehicle (nothing
 heard from its autopilot) ends the flight and stops the stream; a controller
 exception or a non-finite set-point ends it before anything is sent. The
 vehicle's refusals (COMMAND_ACK other than ACCEPTED) and its STATUSTEXTs are
-shown to the user as they arrive, at most :data:`TEXT_RATE_HZ` lines a second
-(bursts of :data:`TEXT_BURST`; the rest are counted and said at the end).
+shown to the user as they arrive, at most :data:`~companion.link.statustext.TEXT_RATE_HZ` lines a second
+(bursts of :data:`~companion.link.statustext.TEXT_BURST`; the rest are counted and said at the end).
 
 **The vehicle leaves Offboard by itself** (issue 9, C12: its offboard-loss or
 another failsafe, an RC switch, a ground station switching to Hold) while the
@@ -31,7 +31,7 @@ is above :data:`MAX_POS_RMS_M` or the attitude error RMS above
 :data:`MAX_ATT_RMS_DEG` (the link-fault study's tumbling flights: 3.5 m, 90 deg;
 every flight in the envelope stays under 0.1 m and 7 deg).
 
-The flight view (``flightview``, one ``FlightRecorder`` given as ``recorder``) gets,
+The flight view (``geopid.view``, one ``FlightRecorder`` given as ``recorder``) gets,
 at the vehicle's time of the state being flown:
 
 * a ``ControlSample`` per control step (references, errors, torque, thrust, ``F_I``
@@ -58,11 +58,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from companion import console
 from companion.control.reference import make_reference
 from companion.control_stack import ControlOutput, ControlStack
-from companion.link import LinkEvent, VehicleStatus, command_name, result_name
+from companion.link import TEXT_RATE_HZ, LinkEvent, VehicleStatus, command_name, result_name, text_rate_limit
 from companion.metrics import Metrics, MetricsCollector
 from companion.outputs import OutputMode, Setpoint, setpoint_is_finite
 from companion.safety import AuthorityLoss, AuthorityMonitor, SafetyMonitor, Verdict
@@ -72,12 +73,6 @@ from geopid.scenario import Scenario
 from geopid.so3 import quat_from_matrix
 from mixer.airframe import Airframe
 
-MAV_LANDED_STATE_ON_GROUND = 1
-MAV_SEVERITY_WARNING = 4
-MAV_CMD_DO_SET_MODE = 176
-
-TEXT_RATE_HZ = 5.0  # vehicle STATUSTEXT lines shown per second (module docstring)
-TEXT_BURST = 20
 MAX_WARNINGS = 100  # warnings kept in the result (the rest counted)
 
 MIN_FLIGHT_HEIGHT_M = 0.3  # C4: below this above the take-off ground the whole mission = never left it
@@ -86,22 +81,22 @@ MAX_ATT_RMS_DEG = 30.0  # C4: the same for the attitude error RMS (deg)
 
 
 def severity_level(severity: int) -> str:
-    """flightview event level of a ``MAV_SEVERITY`` (0 emergency .. 7 debug)."""
-    if severity <= 2:
+    """rerun event level of a ``MAV_SEVERITY`` (0 emergency .. 7 debug)."""
+    if severity <= M.MAV_SEVERITY_CRITICAL:
         return "CRITICAL"
-    if severity == 3:
+    if severity == M.MAV_SEVERITY_ERROR:
         return "ERROR"
-    if severity == 4:
+    if severity == M.MAV_SEVERITY_WARNING:
         return "WARN"
-    return "DEBUG" if severity >= 7 else "INFO"
+    return "DEBUG" if severity >= M.MAV_SEVERITY_DEBUG else "INFO"
 
 
 def vehicle_view(v: VehicleStatus | None, landed_state: int) -> VehicleView:
     """The sequencer's view of the vehicle from its HEARTBEAT and EXTENDED_SYS_STATE."""
     if v is None:
         return VehicleView()
-    landed = None if landed_state == 0 else landed_state == MAV_LANDED_STATE_ON_GROUND
-    ready = v.system_status in (3, 4)  # MAV_STATE_STANDBY, MAV_STATE_ACTIVE
+    landed = None if landed_state == M.MAV_LANDED_STATE_UNDEFINED else landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    ready = v.system_status in (M.MAV_STATE_STANDBY, M.MAV_STATE_ACTIVE)
     return VehicleView(
         armed=v.armed,
         offboard=v.is_offboard,
@@ -171,7 +166,7 @@ class Flight:
         sequencer_config: lifecycle parameters (mission duration etc.).
         safety: the safety monitor (stale state, lost heartbeat).
         hover_thrust: normalized hover thrust of the vehicle (None: from the airframe).
-        recorder: a ``flightview.FlightRecorder`` (or None).
+        recorder: a ``geopid.view.FlightRecorder`` (or None).
         vehicle_recorded: the vehicle process records its own ground truth and messages
             into the same recording (the bundled vehicle with ``--rerun``): do not record
             the received state and STATUSTEXTs again (module docstring).
@@ -222,7 +217,7 @@ class Flight:
         # Loss of control authority (companion.safety.AuthorityMonitor): motors mode only.
         self.authority = AuthorityMonitor(airframe.mass, airframe.gravity) if self.mode is OutputMode.MOTORS else None
         self.authority_loss: AuthorityLoss | None = None
-        self._texts = console.RateLimit(TEXT_RATE_HZ, TEXT_BURST)
+        self._texts = text_rate_limit()
         self._warnings_dropped = 0
         # C12: when our OFFBOARD was confirmed (monotonic s of its ACK or of a heartbeat showing it).
         self._offboard_at: float | None = None
@@ -276,17 +271,17 @@ class Flight:
         """Show refusals and warnings to the user (and the flight view); pass ACKs to the sequencer.
 
         STATUSTEXTs (already joined and sanitised by the link) are printed at most
-        :data:`TEXT_RATE_HZ` a second; the ones held back are counted, and the next
+        :data:`~companion.link.statustext.TEXT_RATE_HZ` a second; the ones held back are counted, and the next
         line shown says how many.
         """
         if ev.kind == "ack":
-            if not ev.accepted and ev.result != 5:  # 5 = MAV_RESULT_IN_PROGRESS
+            if not ev.accepted and ev.result != M.MAV_RESULT_IN_PROGRESS:
                 msg = f"vehicle refused {command_name(ev.command)}: {result_name(ev.result)}"
                 self.result.refusals.append(msg)
                 console.warn(msg)
                 self.note(msg, "WARN")
             if (
-                ev.command == MAV_CMD_DO_SET_MODE
+                ev.command == M.MAV_CMD_DO_SET_MODE
                 and ev.accepted
                 and self._offboard_at is None
                 and self.sequencer.phase == Phase.OFFBOARD
@@ -294,7 +289,7 @@ class Flight:
                 self._offboard_at = ev.received
             self.sequencer.on_ack(ev.command, ev.result, result_name(ev.result))
         elif ev.kind == "text":
-            warning = ev.severity <= MAV_SEVERITY_WARNING
+            warning = ev.severity <= M.MAV_SEVERITY_WARNING
             if warning:
                 if len(self.result.warnings) < MAX_WARNINGS:
                     self.result.warnings.append(ev.text)
@@ -368,7 +363,7 @@ class Flight:
             if not state.is_finite():
                 self.fail(f"vehicle state not finite at t = {state.t:.3f} s: stopped the stream")
             elif self.recorder is not None and not self.vehicle_recorded and state.t != self._last_state_t:
-                self._record_state(state)
+                self._record_state(self.recorder, state)
         if self.recorder is not None:
             self._note_vehicle(vehicle)
         if not self.finished:
@@ -422,7 +417,7 @@ class Flight:
                 tau,
             )
         if self.recorder is not None:
-            self._record(state, out)
+            self._record(self.recorder, state, out)
         if self.authority is not None and (emergency := self._check_authority(state, out, vehicle)) is not None:
             return TickOutput(None, plan.commands + (emergency,), plan, out)
         self.streamed += 1
@@ -446,20 +441,20 @@ class Flight:
         self.note(loss.reason, "ERROR")
         self.fail(loss.reason)
         if loss.action == "terminate":
-            return Command(185, (1.0,), "flight termination")  # MAV_CMD_DO_FLIGHTTERMINATION
-        return Command(21, (), "land")  # MAV_CMD_NAV_LAND
+            return Command(M.MAV_CMD_DO_FLIGHTTERMINATION, (1.0,), "flight termination")
+        return Command(M.MAV_CMD_NAV_LAND, (), "land")
 
-    def _record_state(self, state: StateEstimate) -> None:
+    def _record_state(self, recorder: Any, state: StateEstimate) -> None:
         from geopid.view import VehicleSample
 
         self._last_state_t = state.t
-        self.recorder.record(VehicleSample(state.t, state.position, state.q, state.velocity, state.omega))
+        recorder.record(VehicleSample(state.t, state.position, state.q, state.velocity, state.omega))
 
-    def _record(self, state: StateEstimate, out: ControlOutput) -> None:
+    def _record(self, recorder: Any, state: StateEstimate, out: ControlOutput) -> None:
         from geopid.view import ControlSample
 
         sp = out.setpoint
-        self.recorder.record(
+        recorder.record(
             ControlSample(
                 t=state.t,
                 position_d=out.position_d,

@@ -17,7 +17,7 @@ Measured per tick (:class:`LoopTimer`): wake-up lateness against the schedule
 (the jitter: p50, p99, max), the period between wake-ups, the step time; as
 streaming statistics in fixed memory, so a long flight does not grow it.
 
-**Lockstep** (:func:`run_lockstep`, docs/CONTRACTS.md "Lockstep protocol"): the
+**Lockstep** (:func:`run_lockstep`, docs/ARCHITECTURE.md section 5): the
 vehicle publishes ODOMETRY for tick k and waits for a set-point stamped with
 that tick's ``time_usec``. This driver reads the socket itself (no reader
 thread: one thread, deterministic order), runs one control step per new
@@ -44,7 +44,7 @@ import numpy as np
 from companion import console
 from companion.flight import Flight, TickOutput, vehicle_view
 from companion.link import MavLink
-from companion.outputs import AttitudeSetpoint, MotorSetpoint, Setpoint
+from companion.outputs import Setpoint
 from companion.state_estimate import StateEstimate
 
 FROZEN_CLOCK_S = 2.0  # real time: the vehicle's ODOMETRY stamps stand still this long (wall s)
@@ -278,25 +278,11 @@ class LoopTimer:
         )
 
 
-def send_setpoint(link: MavLink, sp: Setpoint, state: StateEstimate | None, lockstep: bool) -> None:
-    """Put one set-point on the wire, stamped for lockstep with the state it answers."""
-    t_usec = state.t_usec if state is not None else 0
-    if isinstance(sp, MotorSetpoint):
-        c = sp.commands
-        # The same floats as iterating the array, without a numpy scalar per element.
-        link.send_actuator_controls(c.tolist() if isinstance(c, np.ndarray) else c, t_usec)
-    elif isinstance(sp, AttitudeSetpoint):
-        stamp_ms = int(round(t_usec / 1000.0)) if lockstep else link.time_boot_ms()
-        link.send_attitude_target(stamp_ms, sp.q, sp.body_rates, sp.thrust, sp.type_mask)
-    else:  # pragma: no cover - a programming error
-        raise TypeError(f"unknown set-point type {type(sp).__name__}")
-
-
 def _execute(link: MavLink, out: TickOutput, state: StateEstimate | None, lockstep: bool) -> None:
     for cmd in out.commands:
         link.command_long(cmd.command, cmd.params)
     if out.setpoint is not None:
-        send_setpoint(link, out.setpoint, state, lockstep)
+        link.send_setpoint(out.setpoint, state, lockstep)
 
 
 def _handle_interrupt(flight: Flight, interrupt: Interrupt | None) -> bool:
@@ -425,7 +411,7 @@ def run_lockstep(
             if state.t_usec == last_usec and last_setpoint is not None:
                 # The vehicle re-publishes the tick it waits on (every 0.2 s): our answer was lost
                 # on the way. Answer again (the set-point only; commands have their own retries).
-                send_setpoint(link, last_setpoint, state, lockstep=True)
+                link.send_setpoint(last_setpoint, state, lockstep=True)
             continue  # a repeat of a tick already answered
         if last_usec >= 0 and state.t_usec - last_usec > dt_usec * 3 // 2:
             timer.missed += (state.t_usec - last_usec) // dt_usec - 1

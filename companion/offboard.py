@@ -38,11 +38,15 @@ import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from companion import console
 from companion.link import (
-    MSG_ID,
+    ARM_DISARM_FORCE,
     TYPEMASK_ATTITUDE_IGNORE,
+    TYPEMASK_PITCH_RATE_IGNORE,
+    TYPEMASK_ROLL_RATE_IGNORE,
+    TYPEMASK_YAW_RATE_IGNORE,
     LinkError,
     LinkEvent,
     MavLink,
@@ -51,12 +55,9 @@ from companion.link import (
     result_name,
 )
 from companion.state_estimate import StateEstimate
+from geopid.mavlink import px4_modes
 
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-PX4_MAIN_OFFBOARD = 6
-PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND = 4, 6
-MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS = 0, 5
+_IGNORE_RATES = TYPEMASK_ROLL_RATE_IGNORE | TYPEMASK_PITCH_RATE_IGNORE | TYPEMASK_YAW_RATE_IGNORE
 
 
 class OffboardError(RuntimeError):
@@ -111,7 +112,7 @@ class OffboardAttitudeStream:
         self.on_message = on_message or (lambda text, warning: (console.warn if warning else console.info)(text))
         self.link: MavLink | None = None
         self._lock = threading.Lock()
-        self._setpoint: tuple[tuple[float, ...], tuple[float, float, float], float, int] | None = None
+        self._setpoint: tuple[tuple[float, ...], tuple[float, ...], float, int] | None = None
         self._streaming = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -138,7 +139,7 @@ class OffboardAttitudeStream:
             raise OffboardError(str(exc)) from None
         self.link = link
         link.start_reader()
-        link.request_message_interval(MSG_ID["ODOMETRY"], 1e6 / self.state_rate_hz)
+        link.request_message_interval(M.MAVLINK_MSG_ID_ODOMETRY, 1e6 / self.state_rate_hz)
         self._thread = threading.Thread(target=self._run, name="offboard-stream", daemon=True)
         self._thread.start()
         return v
@@ -190,8 +191,8 @@ class OffboardAttitudeStream:
             raise ValueError(f"q: expected 4 finite numbers (w, x, y, z), got {q!r}")
         qn = qn / np.linalg.norm(qn)
         rates = (0.0, 0.0, 0.0) if body_rates is None else tuple(float(x) for x in body_rates)
-        mask = 0 if body_rates is not None else 0b0000_0111  # ignore the rates when none are given
-        self._set(tuple(float(x) for x in qn), rates, thrust, mask)  # type: ignore[arg-type]
+        mask = 0 if body_rates is not None else _IGNORE_RATES  # ignore the rates when none are given
+        self._set(tuple(float(x) for x in qn), rates, thrust, mask)
 
     def set_attitude_euler(self, roll: float, pitch: float, yaw: float, thrust: float) -> None:
         """Attitude as ZYX Euler angles (rad) and thrust 0..1."""
@@ -200,9 +201,9 @@ class OffboardAttitudeStream:
     def set_rates(self, body_rates: Sequence[float], thrust: float) -> None:
         """Body rates (rad/s, FRD) and thrust 0..1 for PX4's rate controller."""
         rates = tuple(float(x) for x in body_rates)
-        self._set((1.0, 0.0, 0.0, 0.0), rates, thrust, TYPEMASK_ATTITUDE_IGNORE)  # type: ignore[arg-type]
+        self._set((1.0, 0.0, 0.0, 0.0), rates, thrust, TYPEMASK_ATTITUDE_IGNORE)
 
-    def _set(self, q: tuple[float, ...], rates: tuple[float, float, float], thrust: float, mask: int) -> None:
+    def _set(self, q: tuple[float, ...], rates: tuple[float, ...], thrust: float, mask: int) -> None:
         t = float(thrust)
         if not (len(rates) == 3 and all(math.isfinite(x) for x in rates) and math.isfinite(t)):
             raise ValueError(f"set-point not finite: rates {rates!r}, thrust {thrust!r}")
@@ -221,7 +222,12 @@ class OffboardAttitudeStream:
         self._streaming.set()
         time.sleep(prestream_s)
         self._check_alive()
-        self._command(MAV_CMD_DO_SET_MODE, (1.0, PX4_MAIN_OFFBOARD), "switch to OFFBOARD", timeout)
+        self._command(
+            M.MAV_CMD_DO_SET_MODE,
+            (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4_modes.MAIN_OFFBOARD),
+            "switch to OFFBOARD",
+            timeout,
+        )
         self._await_heartbeat(lambda v: v.is_offboard, "OFFBOARD")
         self._offboard_confirmed_at = time.monotonic()
         if arm:
@@ -229,7 +235,7 @@ class OffboardAttitudeStream:
 
     def arm(self, timeout: float = 5.0) -> None:
         """Arm, and wait until the HEARTBEAT says so (PX4 sends it at 1 Hz)."""
-        self._command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", timeout)
+        self._command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", timeout)
         self._await_heartbeat(lambda v: v.armed, "armed")
 
     def _await_heartbeat(self, ok: Callable[[VehicleStatus], bool], what: str, timeout: float = 3.0) -> None:
@@ -250,12 +256,13 @@ class OffboardAttitudeStream:
 
     def disarm(self, timeout: float = 5.0, force: bool = False) -> None:
         """Disarm (PX4 refuses in the air unless ``force``: that kills the motors)."""
-        self._command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 21196.0 if force else 0.0), "disarm", timeout)
+        self._command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, ARM_DISARM_FORCE if force else 0.0), "disarm", timeout)
 
     def land(self, timeout: float = 5.0) -> None:
         """Switch to AUTO.LAND (PX4 lands and disarms) and stop streaming."""
         self._offboard_confirmed_at = None  # leaving OFFBOARD is what we ask for now
-        self._command(MAV_CMD_DO_SET_MODE, (1.0, PX4_MAIN_AUTO, PX4_SUB_AUTO_LAND), "switch to AUTO.LAND", timeout)
+        land = (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LAND)
+        self._command(M.MAV_CMD_DO_SET_MODE, land, "switch to AUTO.LAND", timeout)
         self._streaming.clear()
 
     def stop(self) -> None:
@@ -282,9 +289,9 @@ class OffboardAttitudeStream:
                     lambda: command in self._acks, timeout=min(1.0, max(0.0, deadline - time.monotonic()))
                 )
                 result = self._acks.pop(command, None)
-            if result == MAV_RESULT_ACCEPTED:
+            if result == M.MAV_RESULT_ACCEPTED:
                 return
-            if result is not None and result != MAV_RESULT_IN_PROGRESS:
+            if result is not None and result != M.MAV_RESULT_IN_PROGRESS:
                 last = result
                 time.sleep(0.2)
         why = f"refused: {result_name(last)}" if last is not None else "no answer"
@@ -294,7 +301,7 @@ class OffboardAttitudeStream:
 
     def _on_event(self, ev: LinkEvent) -> None:
         if ev.kind == "ack":
-            if not ev.accepted and ev.result != MAV_RESULT_IN_PROGRESS:
+            if not ev.accepted and ev.result != M.MAV_RESULT_IN_PROGRESS:
                 self.on_message(f"vehicle refused {command_name(ev.command)}: {result_name(ev.result)}", True)
             with self._ack_cond:
                 self._acks[ev.command] = ev.result

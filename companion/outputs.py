@@ -1,10 +1,12 @@
-"""Output modes: what the companion sends the autopilot, and the maps to get there.
+"""Output modes: what the control step produces for the actuators, and the maps to get there.
 
-One flag, ``--mode``:
+Each mode is one :class:`OutputMode` value with one :data:`MODE_INFO` entry here, and one
+entry in ``companion.control_stack``'s output table (how the step builds its set-point).
+The companion's ``--mode`` takes the modes that go over MAVLink (``on_link``):
 
 * ``motors``: position loop + geometric PID + mixer on the companion; rotor
   commands ``u`` in [0, 1] by ``SET_ACTUATOR_CONTROL_TARGET`` (group 0,
-  controls 0..n-1; our vehicle's documented extension, docs/CONTRACTS.md; PX4
+  controls 0..n-1; our vehicle's documented extension, docs/ARCHITECTURE.md section 4; PX4
   1.14+ has no MAVLink path for motor commands).
 * ``attitude``: position loop on the companion; ``SET_ATTITUDE_TARGET`` with the
   desired attitude ``q_d`` (w, x, y, z, desired body FRD to NED), the
@@ -16,6 +18,15 @@ One flag, ``--mode``:
 * ``rates``: body rates + thrust by ``SET_ATTITUDE_TARGET`` (type_mask 128,
   attitude ignored) for PX4's rate controller. The rates come from the geometric
   attitude error (:class:`GeometricRateLaw`).
+
+and one that does not:
+
+* ``wrench``: position loop + attitude law, no allocator: the collective thrust (N)
+  and the law's torque demand (:class:`WrenchSetpoint`), what the in-process plant
+  flies with ``plant.actuation = "wrench"`` (``Quadrotor.step_wrench``, ``geopid.lab.offline``).
+
+The MAVLink side (``companion.link``) dispatches on the set-point's type
+(:class:`MotorSetpoint`, :class:`AttitudeSetpoint`).
 
 Normalized thrust (:class:`ThrustMapping`): PX4's collective thrust set-point is
 linear in *rotor thrust*; its control allocator divides by the total thrust
@@ -53,18 +64,56 @@ _ATTITUDE_IGNORE = 128
 
 
 class OutputMode(str, enum.Enum):
-    """The ``--mode`` values."""
+    """The output modes (module docstring); :data:`MODE_INFO` describes each."""
 
     MOTORS = "motors"
     ATTITUDE = "attitude"
     RATES = "rates"
+    WRENCH = "wrench"
+
+    @property
+    def on_link(self) -> bool:
+        """The mode's set-points go over MAVLink (a ``--mode`` value)."""
+        return MODE_INFO[self].on_link
+
+    @classmethod
+    def link_modes(cls) -> tuple[OutputMode, ...]:
+        """The modes ``--mode`` accepts (their set-points go over MAVLink)."""
+        return tuple(m for m in cls if MODE_INFO[m].on_link)
 
     @classmethod
     def parse(cls, text: str) -> OutputMode:
+        """The ``--mode`` value ``text`` (a link mode; the in-process ``wrench`` is refused)."""
+        allowed = ", ".join(m.value for m in cls.link_modes())
         try:
-            return cls(str(text).lower())
+            mode = cls(str(text).lower())
         except ValueError:
-            raise ValueError(f"--mode: {text!r} is not a mode; allowed: motors, attitude, rates") from None
+            raise ValueError(f"--mode: {text!r} is not a mode; allowed: {allowed}") from None
+        if not mode.on_link:
+            raise ValueError(f"--mode: {mode.value!r} is flown in-process only (geopid.lab); allowed: {allowed}")
+        return mode
+
+
+@dataclass(frozen=True, slots=True)
+class ModeInfo:
+    """What an output mode is.
+
+    Attributes:
+        on_link: its set-points go over MAVLink (a ``--mode`` value of the companion).
+        summary: one line for help texts.
+    """
+
+    on_link: bool
+    summary: str
+
+
+#: One entry per :class:`OutputMode` (the companion's ``--mode`` values are the ``on_link`` ones).
+MODE_INFO: dict[OutputMode, ModeInfo] = {
+    OutputMode.MOTORS: ModeInfo(True, "rotor commands (SET_ACTUATOR_CONTROL_TARGET)"),
+    OutputMode.ATTITUDE: ModeInfo(True, "attitude + thrust (SET_ATTITUDE_TARGET) for PX4's attitude controller"),
+    OutputMode.RATES: ModeInfo(True, "body rates + thrust (SET_ATTITUDE_TARGET) for PX4's rate controller"),
+    OutputMode.WRENCH: ModeInfo(False, "thrust (N) and torque (N m) for the in-process plant, no allocator"),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +152,23 @@ class AttitudeSetpoint:
         return np.concatenate((self.q, self.body_rates, (self.thrust,)))
 
 
-Setpoint = MotorSetpoint | AttitudeSetpoint
+@dataclass(frozen=True, slots=True)
+class WrenchSetpoint:
+    """Collective thrust and body torque, for the in-process plant (``Quadrotor.step_wrench``).
+
+    Attributes:
+        thrust: collective thrust (N) along body -z.
+        torque: (3,) body torque (N m, body FRD), the attitude law's demand.
+    """
+
+    thrust: float
+    torque: Array
+
+    def values(self) -> Array:
+        return np.concatenate(((self.thrust,), self.torque))
+
+
+Setpoint = MotorSetpoint | AttitudeSetpoint | WrenchSetpoint
 
 
 def setpoint_is_finite(sp: Setpoint) -> bool:

@@ -38,7 +38,7 @@ Rules (the team's issue, item 5):
 
   Bound: a rotor stuck at 0 or at full in hover is detected within 0.25 s of
   simulated time (measured 0.13 s stuck at full, 0.16 s stuck at 0,
-  ``tests/test_actuator_faults.py``). Nominal flights stay far from it: the
+  ``tests/sim_bridge/test_actuator_faults.py``). Nominal flights stay far from it: the
   thrust difference averaged over 0.1 s stays below 2.5 N (6 % of the paper
   quad's weight) in every bundled scenario with the airframe's 20 ms motor lag,
   and the attitude-growth criterion is set above the error of the reference steps

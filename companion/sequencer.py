@@ -44,16 +44,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from companion.control.reference import Hover, Reference, ReferenceSample, Step
 from companion.state_estimate import StateEstimate
-
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-PX4_MAIN_OFFBOARD = 6
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_IN_PROGRESS = 5
+from geopid.mavlink import px4_modes
 
 
 class Phase(str, enum.Enum):
@@ -270,16 +265,16 @@ class Sequencer:
             self._enter(Phase.FAILED, self._last_now)
         elif self.phase == Phase.ARM:
             self._enter(Phase.DISARM, self._last_now)
-            self._outbox.append(self._send(Command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "disarm"), self._last_now))
+            self._outbox.append(self._send(Command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "disarm"), self._last_now))
 
     def on_ack(self, command: int, result: int, result_text: str = "") -> None:
         """A COMMAND_ACK from the vehicle."""
         p = self._pending
         if p is None or p.cmd.command != command:
             return
-        if result == MAV_RESULT_ACCEPTED:
+        if result == M.MAV_RESULT_ACCEPTED:
             self._acked.add(command)
-        elif result != MAV_RESULT_IN_PROGRESS:
+        elif result != M.MAV_RESULT_IN_PROGRESS:
             p.refused = result_text or f"result {result}"
             p.retry_at = self._last_now + self.config.retry_delay_s
 
@@ -312,30 +307,30 @@ class Sequencer:
                 self._enter(Phase.OFFBOARD, now)
                 if vehicle.offboard:
                     self._enter(Phase.ARM, now)
-                    commands.append(self._send(Command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm"), now))
+                    commands.append(self._send(Command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm"), now))
                 else:
                     commands.append(
                         self._send(
                             Command(
-                                MAV_CMD_DO_SET_MODE,
-                                (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_OFFBOARD),
+                                M.MAV_CMD_DO_SET_MODE,
+                                (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4_modes.MAIN_OFFBOARD),
                                 "OFFBOARD mode",
                             ),
                             now,
                         )
                     )
         elif ph == Phase.OFFBOARD:
-            if MAV_CMD_DO_SET_MODE in self._acked or vehicle.offboard:
+            if M.MAV_CMD_DO_SET_MODE in self._acked or vehicle.offboard:
                 self._log("vehicle in OFFBOARD")
                 self._enter(Phase.ARM, now)
                 # Always arm and wait for its ACK, also when a heartbeat says
                 # "armed": that heartbeat may be a stale one from the last flight
                 # (PX4 and our vehicle accept arming an armed vehicle).
-                commands.append(self._send(Command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm"), now))
+                commands.append(self._send(Command(M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm"), now))
             else:
                 commands.extend(self._retry(now))
         elif ph == Phase.ARM:
-            if MAV_CMD_COMPONENT_ARM_DISARM in self._acked or (vehicle.armed and self._seen_disarmed):
+            if M.MAV_CMD_COMPONENT_ARM_DISARM in self._acked or (vehicle.armed and self._seen_disarmed):
                 self._log("vehicle armed")
                 self._ground_z = float(state.position[2]) if (state is not None and vehicle.landed) else 0.0
                 self._begin_takeoff(now, state)
@@ -378,14 +373,14 @@ class Sequencer:
             if self._ok_since is not None and now - self._ok_since >= c.landed_hold_s:
                 self._log("landed")
                 self._enter(Phase.DISARM, now)
-                commands.append(self._send(Command(MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "disarm"), now))
+                commands.append(self._send(Command(M.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,), "disarm"), now))
             elif now > self._segment.end + c.land_timeout_s:
                 self.fail(
                     f"not landed {c.land_timeout_s:g} s after the planned "
                     f"{self._segment.end - self.phase_since:.0f} s descent"
                 )
         elif ph == Phase.DISARM:
-            if MAV_CMD_COMPONENT_ARM_DISARM in self._acked or (vehicle.armed is False and now > self.phase_since):
+            if M.MAV_CMD_COMPONENT_ARM_DISARM in self._acked or (vehicle.armed is False and now > self.phase_since):
                 self._log("vehicle disarmed")
                 self._enter(Phase.DONE, now)
             else:

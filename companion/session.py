@@ -3,7 +3,7 @@
 Sequence of one :func:`fly_mission` on an open link:
 
 1. ``SET_MESSAGE_INTERVAL``: ODOMETRY every control period (in lockstep this
-   interval *is* the vehicle's tick, docs/CONTRACTS.md), EXTENDED_SYS_STATE at
+   interval *is* the vehicle's tick, docs/ARCHITECTURE.md section 5), EXTENDED_SYS_STATE at
    5 Hz (landed state), SYS_STATUS at 2 Hz; each re-sent every
    :data:`STREAM_RESEND_S` until ACKed, for at most :data:`STREAM_SETUP_BUDGET_S`
    (issue 9, C7: three tries lost a fifth of the flights at 10-20 % loss). In
@@ -33,10 +33,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pymavlink.dialects.v20 import common as M
+
 from companion import console
+from companion.control.attitude import check_control
 from companion.flight import Flight, TickOutput
-from companion.link import MSG_ID, LinkError, MavLink, mavlink
-from companion.loop import Interrupt, LoopStats, run_lockstep, run_realtime, send_setpoint
+from companion.link import LinkError, MavLink, message_id
+from companion.loop import Interrupt, LoopStats, run_lockstep, run_realtime
 from companion.outputs import OutputMode
 from companion.report import print_table, write_json
 from companion.safety import SafetyConfig, SafetyMonitor
@@ -75,13 +78,13 @@ class FlyOptions:
         url: connection URL. mode: output mode. lockstep: drive the vehicle in lockstep.
         rate_hz: control rate; None = the scenario's ``control.rate`` in lockstep, 250 Hz in real time.
         duration: mission length (s); None = the scenario's ``duration``.
-        rerun: flightview sink spec (``off`` by default).
+        rerun: rerun sink spec (``off`` by default).
         report: JSON summary path, or None.
         connect_timeout: seconds to wait for the vehicle's first heartbeat.
         hover_thrust: the vehicle's normalized hover thrust (None: from the airframe).
         on_loss: the daemon's reaction to a lost vehicle: ``"exit"`` (code 3) or ``"reconnect"``.
         safety: timeouts. sequencer: lifecycle parameters except the duration.
-        recording_id: flightview recording id (shared with the vehicle's), or None.
+        recording_id: rerun recording id (shared with the vehicle's), or None.
         rerun_state: also record the received vehicle state (the body's pose) and the
             vehicle's STATUSTEXTs; False when the vehicle records its own into the same
             recording (the bundled vehicle of ``demo``), see :mod:`companion.flight`.
@@ -119,6 +122,7 @@ def scenario_airframe(sc: Scenario) -> Airframe:
 def load_setup(opts: FlyOptions) -> tuple[Scenario, Airframe]:
     """Scenario (with overrides) and airframe; raises ScenarioError / SessionError."""
     sc = load_scenario(opts.scenario, opts.overrides)
+    check_control(sc.control)  # an unknown attitude law: one line, exit 2, before any link is opened
     return sc, scenario_airframe(sc)
 
 
@@ -181,7 +185,7 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
                 f"{'' if lockstep else ' and does not stream it'}{link.signing_hint()}",
                 EXIT_LINK_LOST,
             )
-        if result != 0 and name == "ODOMETRY" and lockstep:
+        if result != M.MAV_RESULT_ACCEPTED and name == "ODOMETRY" and lockstep:
             raise SessionError("the vehicle refused the ODOMETRY interval needed for lockstep", EXIT_FLIGHT_FAILED)
     if lockstep:
         streams_off(link, LOCKSTEP_UNUSED_STREAMS, events)
@@ -195,8 +199,8 @@ def setup_streams(link: MavLink, rate_hz: float, lockstep: bool, reader_running:
             link.pump(timeout=0.02)
     if link.latest_state is None and not lockstep:
         console.info("no ODOMETRY stream: using ATTITUDE_QUATERNION + LOCAL_POSITION_NED")
-        link.request_message_interval(MSG_ID["ATTITUDE_QUATERNION"], 1e6 / rate_hz)
-        link.request_message_interval(MSG_ID["LOCAL_POSITION_NED"], 1e6 / rate_hz)
+        link.request_message_interval(M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 1e6 / rate_hz)
+        link.request_message_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1e6 / rate_hz)
     events.extend(link.drain_events())
     return events
 
@@ -230,21 +234,23 @@ def streams_off(
     that stays on only costs time.
     """
     for name in streams:
-        link.request_message_interval(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), -1.0)
+        link.request_message_interval(message_id(name), -1.0)
     acked = accepted = 0
     deadline = time.monotonic() + budget_s
     while acked < len(streams) and time.monotonic() < deadline:
         link.pump(timeout=0.02)
         for ev in link.drain_events():
-            if ev.kind == "ack" and ev.command == 511:
+            if ev.kind == "ack" and ev.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
                 acked += 1
-                accepted += ev.result == 0
+                accepted += ev.result == M.MAV_RESULT_ACCEPTED
             else:
                 events.append(ev)
     return accepted
 
 
-STREAM_ARRIVING = 0  # _request_stream's answer when the stream arrives without an ACK: as good as ACCEPTED
+STREAM_ARRIVING = (
+    M.MAV_RESULT_ACCEPTED
+)  # _request_stream's answer when the stream arrives without an ACK: as good as ACCEPTED
 
 
 def stream_arriving(link: MavLink, msg_id: int, hz: float) -> bool:
@@ -263,15 +269,15 @@ def _request_stream(
     the stream arrives at about the rate asked without one, or None after
     :data:`STREAM_SETUP_BUDGET_S` s of neither.
     """
-    msg_id = MSG_ID[name]
+    msg_id = message_id(name)
     deadline = time.monotonic() + STREAM_SETUP_BUDGET_S
     while True:
         link.request_message_interval(msg_id, 1e6 / hz)
         wait = max(0.0, min(STREAM_RESEND_S, deadline - time.monotonic()))
         if reader_running:
-            result = _await_reader_ack(link, 511, wait, events)
+            result = _await_reader_ack(link, M.MAV_CMD_SET_MESSAGE_INTERVAL, wait, events)
         else:
-            result = _await_ack(link, 511, wait, events)
+            result = _await_ack(link, M.MAV_CMD_SET_MESSAGE_INTERVAL, wait, events)
         if result is not None:
             return result
         if not lockstep and stream_arriving(link, msg_id, hz):
@@ -314,7 +320,7 @@ def vehicle_sink_spec(recorder: Any | None) -> str:
 
 
 def open_recorder(spec: str, recording_id: str | None, airframe: Airframe) -> Any | None:
-    """A flightview recorder for the companion role, or None for ``off``."""
+    """A rerun recorder (geopid.view) for the companion role, or None for ``off``."""
     from geopid.view import FlightRecorder, parse_sink_spec
 
     sink = parse_sink_spec(spec)
@@ -487,7 +493,7 @@ def summarize(
 def fly(opts: FlyOptions, interrupt: Interrupt | None = None, recorder: Any | None = None) -> dict[str, Any]:
     """``companion fly``: connect, fly one mission, summarise (a lost vehicle ends it: exit code 3).
 
-    ``recorder``: an open flightview recorder to use (the caller closes it); None opens
+    ``recorder``: an open rerun recorder to use (the caller closes it); None opens
     one from ``opts.rerun`` and closes it at the end.
     """
     sc, airframe = load_setup(opts)
@@ -520,5 +526,4 @@ __all__ = [
     "fly",
     "fly_mission",
     "load_setup",
-    "send_setpoint",
 ]

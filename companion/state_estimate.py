@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +30,27 @@ from numpy.typing import NDArray
 from geopid.so3 import matrix_from_quat, quat_normalize
 
 Array = NDArray[np.float64]
+
+
+class KinematicState(Protocol):
+    """What the control step reads of a state (``companion.control_stack.ControlStack.step``).
+
+    ``position`` (3,) m and ``velocity`` (3,) m/s in world NED, ``R`` (3, 3) body FRD to
+    world NED, ``omega`` (3,) rad/s in body FRD. :class:`StateEstimate` is one; the
+    in-process loop (``geopid.lab.offline``) passes the plant's state or a measured copy.
+    """
+
+    @property
+    def position(self) -> Array: ...
+
+    @property
+    def velocity(self) -> Array: ...
+
+    @property
+    def R(self) -> Array: ...
+
+    @property
+    def omega(self) -> Array: ...
 
 
 @dataclass(frozen=True, slots=True)

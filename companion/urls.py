@@ -1,4 +1,4 @@
-"""Connection URLs as MAVSDK spells them, translated to pymavlink's device strings.
+"""Connection URLs as MAVSDK spells them, parsed (and translated to pymavlink's device strings).
 
 Accepted forms (MAVSDK ``ConnectionUrl`` names; ``mavsdk/src/mavsdk/core/cli_arg.cpp``)::
 
@@ -10,9 +10,10 @@ Accepted forms (MAVSDK ``ConnectionUrl`` names; ``mavsdk/src/mavsdk/core/cli_arg
     serial://DEVICE[:BAUD] serial port, e.g. ``serial:///dev/ttyACM0:921600`` (BAUD 57600 if absent)
 
 pymavlink's own forms (``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
-``tcpin:HOST:PORT``) are accepted as they are. pymavlink ``mavutil.mavlink_connection``
-takes ``udpin:``/``udpout:``/``tcp:``/``tcpin:`` prefixes and a device path plus a
-``baud`` argument for serial ports.
+``tcpin:HOST:PORT``) are accepted as they are. The link (:mod:`companion.link.transport`)
+opens UDP URLs with its own socket and hands TCP and serial ones to pymavlink's
+``mavutil.mavlink_connection`` (:attr:`LinkUrl.pymavlink`: ``tcp:``/``tcpin:`` prefixes, or a
+device path plus a ``baud`` argument for serial ports).
 
 A wrong URL raises :class:`UrlError` with a one-line message listing the forms.
 """

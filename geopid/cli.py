@@ -1,7 +1,7 @@
 """Command-line pieces shared by the two programs that run a scenario: ``companion`` and ``sim-bridge``.
 
 The two packages never import each other (ARCHITECTURE.md section 1: they meet only over
-MAVLink), but both import :mod:`scenario`; what their command lines have in common
+MAVLink), but both import :mod:`geopid.scenario`; what their command lines have in common
 lives here so that one copy serves both:
 
 * :class:`HintingParser`: argparse whose error is one line with a did-you-mean hint
@@ -9,13 +9,13 @@ lives here so that one copy serves both:
 * :func:`positive_float`: the argparse type of every "finite number > 0" option;
 * :func:`add_signing_key_option` and :func:`load_signing_key`: ``--signing-key PATH``
   (the key file format is :mod:`geopid.mavlink.signing.keys`'s);
-* :func:`check_rerun_spec`: ``--rerun SPEC`` checked against :mod:`flightview`'s grammar;
+* :func:`check_rerun_spec`: ``--rerun SPEC`` checked against :mod:`geopid.view`'s grammar;
 * :func:`checked_option`: a value parsed by another package's parser, its error
   reported as ``--option: why``.
 
 Each program keeps its own help texts, error class and warning channel: the helpers
 take the error to raise (``error``, called with the message) and where warnings go
-(``warn``). :mod:`geopid.mavlink.signing` and :mod:`flightview` are imported only when their option
+(``warn``). :mod:`geopid.mavlink.signing` and :mod:`geopid.view` are imported only when their option
 is used.
 """
 

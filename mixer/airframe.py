@@ -179,6 +179,12 @@ def _vector(value: Any, field_name: str, length: int = 3) -> tuple[float, ...]:
     return vec
 
 
+def _xyz(vec: tuple[float, ...]) -> tuple[float, float, float]:
+    """A 3-vector checked by :func:`_vector`, typed as one."""
+    x, y, z = vec
+    return x, y, z
+
+
 def _positive(value: Any, field_name: str, allow_zero: bool = False) -> float:
     x = _number(value, field_name)
     if not math.isfinite(x) or x < 0.0 or (x == 0.0 and not allow_zero):
@@ -226,7 +232,7 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<memory>") -> Airfra
         for key in _REQUIRED_ROTOR:
             if key not in rd:
                 raise AirframeError(f"{source}: rotor[{i}]: missing field '{key}'")
-        pos = _vector(rd["position"], f"rotor[{i}].position (m, FRD)")
+        pos = _xyz(_vector(rd["position"], f"rotor[{i}].position (m, FRD)"))
         if max(abs(x) for x in pos) > 10.0:
             raise AirframeError(f"rotor[{i}].position (m, FRD): {pos} is over 10 m from the centre; mm given as m?")
         axis = np.array(_vector(rd["axis"], f"rotor[{i}].axis (FRD)"))
@@ -237,7 +243,7 @@ def airframe_from_dict(data: dict[str, Any], source: str = "<memory>") -> Airfra
         km = _number(rd["km"], f"rotor[{i}].km (m)")
         if not math.isfinite(km) or abs(km) > 1.0:
             raise AirframeError(f"rotor[{i}].km (m): expected |km| <= 1, got {rd['km']!r}")
-        rotors.append(Rotor(pos, tuple(float(x) for x in axis / n), ct, km))
+        rotors.append(Rotor(pos, _xyz(tuple(float(x) for x in axis / n)), ct, km))
     fac = _number(data.get("thr_mdl_fac", 0.0), "thr_mdl_fac")
     if not 0.0 <= fac <= 1.0:
         raise AirframeError(f"thr_mdl_fac: must be in [0, 1] (PX4 THR_MDL_FAC), got {fac}")

@@ -191,7 +191,7 @@ class Allocator:
                 f"{airframe.source}: rotor geometry cannot produce roll, pitch, yaw and thrust "
                 "independently (effectiveness rank < 4): check rotor positions and km signs"
             )
-        mix = np.linalg.pinv(b4)  # (n, 4); PX4 matrix::geninv
+        mix: Array = np.linalg.pinv(b4).astype(np.float64, copy=False)  # (n, 4); PX4 matrix::geninv
         col_max = np.max(np.abs(mix), axis=0)
         mix[np.abs(mix) < _NOISE * col_max] = 0.0
         self._b = b

@@ -7,7 +7,7 @@ its command (``THR_MDL_FAC`` parameter documentation, and
     t = (1 - fac) u + fac u^2,        u, t in [0, 1], fac in [0, 1]
 
 with ``u`` the command sent to the ESC and ``t`` the rotor thrust divided by
-its full thrust ``ct`` (CONTRACTS.md, *Conventions*). PX4 inverts it with the
+its full thrust ``ct`` (docs/ARCHITECTURE.md section 2). PX4 inverts it with the
 root of the quadratic, ``u = -b/(2a) + sqrt(b^2/(4a^2) + t/a)``, ``a = fac``,
 ``b = 1 - fac``. That form cancels catastrophically for small ``fac`` and
 divides by zero at ``fac = 0``; we use the same root rationalised,

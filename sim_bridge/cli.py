@@ -25,8 +25,15 @@ Actuator faults (``--motor-fault N:KIND[@T]``, repeatable): rotor ``N`` (1-based
 PX4's ``failure motor -i N``; ``CA_ROTOR{N-1}``) receives a fixed command from
 simulated time ``T`` s on (default 0): ``off`` = 0 (PX4 SITL's ``failure motor
 off``), ``full`` = 1. The onset is logged on stderr and sent as STATUSTEXT. At run
-time MAV_CMD_INJECT_FAILURE does the same (``endpoint.py``; needs SYS_FAILURE_EN = 1,
+time MAV_CMD_INJECT_FAILURE does the same (``services/failure.py``; needs SYS_FAILURE_EN = 1,
 as PX4). Needs ``--actuation motors`` (the default without a scenario).
+
+Flight logs (``--ulog DIR``, :mod:`sim_bridge.flight_log`): one PX4-style ULog file per flight,
+arming to disarming, ``DIR/YYYY-MM-DD/HH_MM_SS.ulg`` as PX4 names them; Flight Review, PlotJuggler
+and pyulog open them. ``DIR`` is made if missing and checked at start: one that is not a
+directory or where no file can be created is a usage error (exit 2) before anything flies; a
+disk that fills during a flight stops the logging with a warning and a STATUSTEXT, never the
+flight. The log microservice (LOG_REQUEST_LIST...) serves the ``.ulg`` files under ``DIR``.
 
 Exit status: 0 after SIGINT/SIGTERM or ``--duration``; 2 for wrong options
 (with a message); 1 when the ports cannot be bound.
@@ -55,6 +62,7 @@ from geopid.cli import (
 from geopid.px4.thrust_mapping import hover_thrust
 from mixer.airframe import AirframeError, resolve_airframe
 from mixer.allocation import AIRMODES
+from sim_bridge.flight_log import check_log_directory
 from sim_bridge.geo import DEFAULT_HOME, GeoReference
 from sim_bridge.params import HOVER_THRUST_RANGE, default_table
 from sim_bridge.server import ServerConfig, SimServer
@@ -198,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(stuck at 1); repeatable; needs --actuation motors",
     )
     timing = p.add_mutually_exclusive_group()
-    timing.add_argument("--lockstep", action="store_true", help="lockstep protocol (docs/CONTRACTS.md)")
+    timing.add_argument("--lockstep", action="store_true", help="lockstep protocol (docs/ARCHITECTURE.md section 5)")
     timing.add_argument("--realtime", action="store_true", help="real time on the wall clock (default)")
     p.add_argument(
         "--speed",
@@ -223,10 +231,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--log", metavar="PATH", help="CSV of the vehicle state after every physics step")
     p.add_argument(
+        "--ulog",
+        metavar="DIR",
+        help="PX4 ULog flight logs, one per flight (arming to disarming), in DIR/YYYY-MM-DD/HH_MM_SS.ulg",
+    )
+    p.add_argument(
         "--rerun",
         default="off",
         metavar="SPEC",
-        help="flightview sink spec for the ground truth (off, spawn, serve, save:PATH, connect, auto)",
+        help="rerun sink spec for the ground truth (off, spawn, serve, save:PATH, connect, auto)",
     )
     p.add_argument("--recording-id", metavar="ID", help="rerun recording id (shared with the companion)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after this much simulated time (s)")
@@ -332,6 +345,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.rerun != "off":
             check_rerun_spec(args.rerun, UsageError)
         signing = load_signing_key(args.signing_key, UsageError, _warn)
+        ulog_dir = None
+        if args.ulog is not None:
+            try:
+                ulog_dir = check_log_directory(args.ulog)
+            except ValueError as err:
+                raise UsageError(f"--ulog: {err}") from None
         sim = build_simulation(args)
         cfg = ServerConfig(
             instance=args.instance,
@@ -346,6 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             home=args.home,
             duration=args.duration,
             signing=signing,
+            ulog_dir=ulog_dir,
         )
     except UsageError as err:
         parser.error(str(err))  # exits 2

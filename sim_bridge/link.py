@@ -23,7 +23,7 @@ parser, when the datagram holds exactly one well-formed MAVLink 2 frame of such
 a type; the CRC (with the message's CRC_EXTRA) is checked all the same, the
 signature check is the same (:meth:`Link._verify` reads the raw frame), and the
 message object is the one pymavlink would build (:mod:`geopid.mavlink.wire.fast_decode`;
-``tests/test_mavwire.py`` and ``tests/test_vehicle_reliability.py`` compare them).
+``tests/geopid/mavlink/test_mavwire.py`` and ``tests/sim_bridge/test_vehicle_reliability.py`` compare them).
 Anything else goes through pymavlink.
 """
 

@@ -1,4 +1,4 @@
-"""Lockstep protocol state machine (docs/CONTRACTS.md, "Lockstep protocol"). Pure logic.
+"""Lockstep protocol state machine (docs/ARCHITECTURE.md section 5). Pure logic.
 
 Simulated time moves in ticks of ``tick_us`` (a whole number of physics steps).
 After reaching tick time ``t_k`` the server publishes ODOMETRY stamped ``t_k``

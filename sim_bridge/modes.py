@@ -5,41 +5,35 @@ The vehicle logic returns results and states as these small enums. Their
 ``MAV_LANDED_STATE``) so that the endpoint can put them on the wire as they
 are; nothing here knows about messages or sockets.
 
-PX4 custom mode (``src/modules/commander/px4_custom_mode.h``): a union of
-``reserved:16, main_mode:8, sub_mode:8``, i.e. on the wire
-``custom_mode = main << 16 | sub << 24``.
+PX4 custom mode numbers and their encoding (``custom_mode = main << 16 | sub << 24``,
+PX4 ``src/modules/commander/px4_custom_mode.h``) are :mod:`geopid.mavlink.px4_modes`'s;
+the MAVLink enums are pymavlink's constants.
 """
 
 from __future__ import annotations
 
 from enum import Enum, IntEnum
 
-# px4_custom_mode.h: PX4_CUSTOM_MAIN_MODE_*
-MAIN_MANUAL = 1
-MAIN_ALTCTL = 2
-MAIN_POSCTL = 3
-MAIN_AUTO = 4
-MAIN_ACRO = 5
-MAIN_OFFBOARD = 6
-MAIN_STABILIZED = 7
-MAIN_RATTITUDE = 8
-# px4_custom_mode.h: PX4_CUSTOM_SUB_MODE_AUTO_*
-SUB_AUTO_READY = 1
-SUB_AUTO_TAKEOFF = 2
-SUB_AUTO_LOITER = 3
-SUB_AUTO_MISSION = 4
-SUB_AUTO_RTL = 5
-SUB_AUTO_LAND = 6
-SUB_AUTO_FOLLOW_TARGET = 8
-SUB_AUTO_PRECLAND = 9
+from pymavlink.dialects.v20 import common as M
 
-# MAV_MODE_FLAG bits (common.xml) used in HEARTBEAT.base_mode.
-MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MODE_FLAG_AUTO_ENABLED = 4
-MODE_FLAG_GUIDED_ENABLED = 8
-MODE_FLAG_STABILIZE_ENABLED = 16
-MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MODE_FLAG_SAFETY_ARMED = 128
+from geopid.mavlink.px4_modes import (
+    MAIN_ACRO,
+    MAIN_ALTCTL,
+    MAIN_AUTO,
+    MAIN_MANUAL,
+    MAIN_OFFBOARD,
+    MAIN_POSCTL,
+    MAIN_STABILIZED,
+    SUB_AUTO_FOLLOW_TARGET,
+    SUB_AUTO_LAND,
+    SUB_AUTO_LOITER,
+    SUB_AUTO_MISSION,
+    SUB_AUTO_PRECLAND,
+    SUB_AUTO_RTL,
+    SUB_AUTO_TAKEOFF,
+    decode_custom_mode,
+    encode_custom_mode,
+)
 
 
 class Mode(Enum):
@@ -70,7 +64,7 @@ class Mode(Enum):
     @property
     def custom_mode(self) -> int:
         """HEARTBEAT.custom_mode: ``main << 16 | sub << 24``."""
-        return (self.main << 16) | (self.sub << 24)
+        return encode_custom_mode(self.main, self.sub)
 
     @property
     def label(self) -> str:
@@ -86,10 +80,10 @@ class Mode(Enum):
         for a rotary wing); AUTO and OFFBOARD set AUTO, GUIDED and STABILIZE.
         """
         if self is Mode.ACRO:
-            return MODE_FLAG_MANUAL_INPUT_ENABLED
+            return int(M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED)
         if self in (Mode.MANUAL, Mode.STABILIZED, Mode.ALTCTL, Mode.POSCTL):
-            return MODE_FLAG_MANUAL_INPUT_ENABLED | MODE_FLAG_STABILIZE_ENABLED
-        return MODE_FLAG_AUTO_ENABLED | MODE_FLAG_GUIDED_ENABLED | MODE_FLAG_STABILIZE_ENABLED
+            return int(M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        return int(M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED)
 
     @classmethod
     def from_px4(cls, main: int, sub: int) -> Mode | None:
@@ -107,7 +101,7 @@ class Mode(Enum):
     @classmethod
     def from_custom_mode(cls, custom_mode: int) -> Mode | None:
         """The mode of a HEARTBEAT.custom_mode value."""
-        return cls.from_px4((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+        return cls.from_px4(*decode_custom_mode(custom_mode))
 
 
 _BY_VALUE = {m.value: m for m in Mode}
@@ -131,31 +125,31 @@ _LABELS = {
 class Result(IntEnum):
     """Outcome of a command; values are ``MAV_RESULT``."""
 
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
+    ACCEPTED = M.MAV_RESULT_ACCEPTED
+    TEMPORARILY_REJECTED = M.MAV_RESULT_TEMPORARILY_REJECTED
+    DENIED = M.MAV_RESULT_DENIED
+    UNSUPPORTED = M.MAV_RESULT_UNSUPPORTED
+    FAILED = M.MAV_RESULT_FAILED
 
 
 class Severity(IntEnum):
     """STATUSTEXT severity; values are ``MAV_SEVERITY``."""
 
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
+    EMERGENCY = M.MAV_SEVERITY_EMERGENCY
+    ALERT = M.MAV_SEVERITY_ALERT
+    CRITICAL = M.MAV_SEVERITY_CRITICAL
+    ERROR = M.MAV_SEVERITY_ERROR
+    WARNING = M.MAV_SEVERITY_WARNING
+    NOTICE = M.MAV_SEVERITY_NOTICE
+    INFO = M.MAV_SEVERITY_INFO
+    DEBUG = M.MAV_SEVERITY_DEBUG
 
 
 class LandedState(IntEnum):
     """Values are ``MAV_LANDED_STATE``."""
 
-    UNDEFINED = 0
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
+    UNDEFINED = M.MAV_LANDED_STATE_UNDEFINED
+    ON_GROUND = M.MAV_LANDED_STATE_ON_GROUND
+    IN_AIR = M.MAV_LANDED_STATE_IN_AIR
+    TAKEOFF = M.MAV_LANDED_STATE_TAKEOFF
+    LANDING = M.MAV_LANDED_STATE_LANDING

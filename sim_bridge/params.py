@@ -41,6 +41,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Literal
 
+from pymavlink.dialects.v20 import common as mavlink2
+
 from geopid.px4 import attitude_control as pxa
 from geopid.px4 import position_control as pxp
 from geopid.px4 import rate_control as pxr
@@ -53,7 +55,7 @@ HOVER_THRUST_RANGE = (0.1, 0.8)
 ParamType = Literal["INT32", "REAL32"]
 
 #: MAV_PARAM_TYPE values of the two PX4 types (MAVLink common.xml).
-MAV_PARAM_TYPE = {"INT32": 6, "REAL32": 9}
+MAV_PARAM_TYPE = {"INT32": mavlink2.MAV_PARAM_TYPE_INT32, "REAL32": mavlink2.MAV_PARAM_TYPE_REAL32}
 
 # PX4 parameter ids are at most 16 characters (PARAM_VALUE.param_id).
 _MAX_NAME = 16

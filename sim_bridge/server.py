@@ -6,7 +6,7 @@ in arrival order; advance time; send what is due.
 * Real time (default): physics steps whenever the scaled wall clock
   (:class:`~sim_bridge.clock.RealTimeClock`) has passed the next step; the
   streams due by simulated time are sent after every step.
-* Lockstep (``--lockstep``, docs/CONTRACTS.md): time advances only in ticks,
+* Lockstep (``--lockstep``, docs/ARCHITECTURE.md section 5): time advances only in ticks,
   each released by a set-point stamped with the current tick time
   (:mod:`sim_bridge.lockstep`); the tick is stepped inside the handling of
   that message, so messages that arrived before it were handled first, and
@@ -51,12 +51,14 @@ import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from geopid.mavlink.signing import RateLimit, SigningKey, Verifier
 from sim_bridge.clock import RealTimeClock
 from sim_bridge.endpoint import Endpoint
+from sim_bridge.flight_log import FlightLog
 from sim_bridge.geo import GeoReference
 from sim_bridge.link import Link
 from sim_bridge.lockstep import LockstepCoordinator, LockstepState, round_tick
@@ -73,7 +75,7 @@ OFFBOARD_REMOTE_BASE = 14540
 GCS_LOCAL_BASE = 18570
 GCS_REMOTE_PORT = 14550
 AUTOPILOT_COMPID = 1
-DEFAULT_LOCKSTEP_TICK_US = 4000  # ODOMETRY at 250 Hz (CONTRACTS.md)
+DEFAULT_LOCKSTEP_TICK_US = 4000  # ODOMETRY at 250 Hz (docs/ARCHITECTURE.md section 5)
 HEARTBEAT_PERIOD = 1.0  # s, wall clock
 MAX_WAIT = 0.02  # s, longest select() wait
 MAX_STEPS_PER_LOOP = 100
@@ -89,7 +91,7 @@ REJECTED_KINDS = (
     "commands and parameters refused",
 )
 STREAM_ERROR_LOG_PERIOD = 10.0  # s, wall clock: at most one stderr line per period about failing streams
-# STATUSTEXT severity -> flightview event level.
+# STATUSTEXT severity -> rerun event level.
 _RERUN_LEVELS = {
     Severity.EMERGENCY: "CRITICAL",
     Severity.ALERT: "CRITICAL",
@@ -123,11 +125,12 @@ class ServerConfig:
         lockstep_timeout: wall seconds of silence before running free (s).
         speed: simulated seconds per wall second (real time and free run).
         log_path: CSV state log, or None.
-        rerun: flightview sink spec (``"off"`` for none).
-        recording_id: rerun recording id (None: flightview's default).
+        rerun: rerun sink spec (``"off"`` for none).
+        recording_id: rerun recording id (None: geopid.view's default).
         home: geographic origin of the local frame.
         duration: stop after this much simulated time (s), None: run until signalled.
         signing: MAVLink 2 signing key (:mod:`geopid.mavlink.signing`), or None: unsigned links.
+        ulog_dir: ULog flight logs, one per flight (:mod:`sim_bridge.flight_log`), or None.
     """
 
     instance: int = 0
@@ -142,6 +145,7 @@ class ServerConfig:
     home: GeoReference = field(default_factory=GeoReference)
     duration: float | None = None
     signing: SigningKey | None = None
+    ulog_dir: Path | None = None
 
     @property
     def sysid(self) -> int:
@@ -202,7 +206,16 @@ class SimServer:
             self.lockstep = LockstepCoordinator(tick, cfg.lockstep_timeout)
             self.schedulers[0].set_interval(mavlink2.MAVLINK_MSG_ID_ODOMETRY, tick, sim.t_us)
         self.endpoint = Endpoint(
-            sim, self.telemetry, self.links, self.schedulers, sysid, AUTOPILOT_COMPID, self.lockstep, self._tick, wall
+            sim,
+            self.telemetry,
+            self.links,
+            self.schedulers,
+            sysid,
+            AUTOPILOT_COMPID,
+            self.lockstep,
+            self._tick,
+            wall,
+            ulog_dir=cfg.ulog_dir,
         )
         self.telemetry.error_counts = self.error_counts
         self.clock = RealTimeClock(cfg.speed)
@@ -216,6 +229,10 @@ class SimServer:
                 cfg.rerun, recording_id=cfg.recording_id, airframe=sim.airframe, role="vehicle"
             )
             self._rerun_every = max(1, int(round(1.0 / (RERUN_RATE_HZ * sim.dt))))
+        self.flight_log: FlightLog | None = None
+        if cfg.ulog_dir is not None:
+            self.flight_log = FlightLog(cfg.ulog_dir, sim, cfg.home, sysid, AUTOPILOT_COMPID)
+        if self.recorder is not None or self.flight_log is not None:
             self.endpoint.on_statustext = self._record_statustext
         self._stop = False
         # --duration, rounded down to whole physics steps (a tick may end past it in lockstep).
@@ -282,6 +299,8 @@ class SimServer:
             lk.close()
         if self.state_log is not None:
             self.state_log.close()
+        if self.flight_log is not None:
+            self.flight_log.close()
         if self.recorder is not None:
             self.recorder.close()
 
@@ -319,6 +338,8 @@ class SimServer:
                 self._next_heartbeat = now + HEARTBEAT_PERIOD
                 self._broadcast_heartbeat()
             self.endpoint.flush_notices()
+            if self.flight_log is not None:
+                self.flight_log.poll()  # a disarmed flight's log closes after its disarming STATUSTEXT
             if self.sim.t_us >= self._end_us:
                 break
 
@@ -373,6 +394,8 @@ class SimServer:
         sim.step()
         if self.state_log is not None:
             self.state_log.write(sim)
+        if self.flight_log is not None:
+            self.flight_log.step()
         if self.recorder is not None and sim.steps % self._rerun_every == 0:
             from geopid.so3 import quat_from_matrix
             from geopid.view import VehicleSample
@@ -482,5 +505,8 @@ class SimServer:
         self.endpoint.statustext(Severity.WARNING, text)
 
     def _record_statustext(self, severity: int, text: str) -> None:
-        assert self.recorder is not None
-        self.recorder.event(text, _RERUN_LEVELS.get(Severity(severity), "INFO"), self.sim.t)
+        """Every STATUSTEXT sent goes into the recordings: a rerun event, a ULog logged message."""
+        if self.recorder is not None:
+            self.recorder.event(text, _RERUN_LEVELS.get(Severity(severity), "INFO"), self.sim.t)
+        if self.flight_log is not None:
+            self.flight_log.statustext(severity, text)

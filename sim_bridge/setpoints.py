@@ -3,7 +3,7 @@
 Frames (ARCHITECTURE.md section 2): world NED, body FRD, quaternions ``(w, x, y, z)``
 body to world. Thrust is PX4's *normalized collective thrust* in [0, 1] along
 body ``-z`` (``geopid.px4.thrust_mapping``); rotor commands ``u`` are the ESC
-inputs in [0, 1] before the thrust curve (docs/CONTRACTS.md).
+inputs in [0, 1] before the thrust curve (docs/ARCHITECTURE.md section 4).
 
 The endpoint builds these from SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED,
 SET_ACTUATOR_CONTROL_TARGET and HIL_ACTUATOR_CONTROLS; :func:`validate` says
@@ -88,7 +88,7 @@ class PositionSetpoint:
 
 @dataclass(frozen=True)
 class MotorSetpoint:
-    """Direct rotor commands (our extension, docs/CONTRACTS.md).
+    """Direct rotor commands (our extension, docs/ARCHITECTURE.md section 4).
 
     Attributes:
         commands: (n,) ESC inputs ``u`` in [0, 1], PX4 rotor order.

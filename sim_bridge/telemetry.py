@@ -13,6 +13,12 @@ Exceptions, all ours: GPS_RAW_INT ("unlimited" in PX4, i.e. every GPS sample) at
 link; in lockstep the onboard link's ODOMETRY runs once per lockstep tick.
 Rates are in simulated time. SET_MESSAGE_INTERVAL changes them per link.
 
+A stream is registered once, on its builder (a :class:`TelemetryEncoder` method):
+``@stream(M.MAVLink_x_message, onboard=HZ, gcs=HZ)`` with the PX4 source of the rates
+beside it; a message sent only on request (AUTOPILOT_VERSION) with ``@on_request``.
+:data:`MESSAGES` holds them all; ``ONBOARD_RATES``, ``GCS_RATES`` and ``STREAMABLE``
+are read from it. Adding a stream is one builder method plus its decorator.
+
 ODOMETRY (PX4 ``src/modules/mavlink/streams/ODOMETRY.hpp``, PX4 v1.14+): pose in
 ``MAV_FRAME_LOCAL_NED``; PX4's estimator publishes velocity in NED, so
 ``child_frame_id = MAV_FRAME_LOCAL_NED`` and ``vx, vy, vz`` are NED (m/s); body
@@ -30,6 +36,8 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import MethodType
+from typing import Any, TypeVar
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
@@ -85,42 +93,74 @@ FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
 
 STATUSTEXT_LEN = 50
 
-# Default stream rates (Hz) per link kind; 0 = off. Message ids as MAVLink.
-ONBOARD_RATES = {
-    M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 100.0,
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
-    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    M.MAVLINK_MSG_ID_ODOMETRY: 30.0,
-    M.MAVLINK_MSG_ID_HIGHRES_IMU: 50.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-    M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 10.0,
-}
-GCS_RATES = {
-    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 15.0,
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
-    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    M.MAVLINK_MSG_ID_ODOMETRY: 0.0,
-    M.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-    M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 0.0,
-}
-STREAMABLE = frozenset(ONBOARD_RATES)
+
+# -- the stream registry -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StreamRates:
+    """Default rate (Hz, simulated time; 0 off) of a stream on each link profile.
+
+    Attributes:
+        onboard: the offboard-API link (14580+i), PX4 ``MAVLINK_MODE_ONBOARD``.
+        gcs: the GCS link (18570+i), PX4 ``MAVLINK_MODE_NORMAL``.
+    """
+
+    onboard: float
+    gcs: float
+
+
+@dataclass(frozen=True)
+class TelemetryMessage:
+    """A message the vehicle builds: a stream (with default rates) or built on request only.
+
+    Attributes:
+        name: MAVLink name (``ATTITUDE``).
+        msg_id: MAVLink message id (pymavlink's).
+        build: the :class:`TelemetryEncoder` method that builds it.
+        rates: default stream rates, or None for a message only sent when asked
+            (REQUEST_MESSAGE), never streamed.
+    """
+
+    name: str
+    msg_id: int
+    build: Callable[[TelemetryEncoder], mavlink2.MAVLink_message]
+    rates: StreamRates | None
+
+
+#: Every message the encoder can build, by id, in registration order (the order in which a
+#: link's due streams go out in one tick). Filled by :func:`stream` and :func:`on_request`.
+MESSAGES: dict[int, TelemetryMessage] = {}
+
+_B = TypeVar("_B", bound=Callable[..., Any])
+
+
+def _register(cls: type[mavlink2.MAVLink_message], rates: StreamRates | None) -> Callable[[_B], _B]:
+    def mark(build: _B) -> _B:
+        msg_id = int(cls.id)
+        if msg_id in MESSAGES:
+            raise ValueError(f"{cls.msgname} is registered twice")
+        MESSAGES[msg_id] = TelemetryMessage(str(cls.msgname), msg_id, build, rates)
+        return build
+
+    return mark
+
+
+def stream(cls: type[mavlink2.MAVLink_message], onboard: float, gcs: float) -> Callable[[_B], _B]:
+    """Register a :class:`TelemetryEncoder` method as the builder of stream ``cls`` (a pymavlink
+    message class) with these default rates (Hz; 0 off; see :class:`StreamRates`)."""
+    return _register(cls, StreamRates(onboard, gcs))
+
+
+def on_request(cls: type[mavlink2.MAVLink_message]) -> Callable[[_B], _B]:
+    """Register a :class:`TelemetryEncoder` method as the builder of ``cls``, sent on request only."""
+    return _register(cls, None)
 
 
 # -- packing ------------------------------------------------------------------------------------
 # pymavlink builds a header object, a CRC object and several buffers per message. The vehicle
 # sends every stream through these classes, whose _pack does the same for an unsigned MAVLink 2
-# frame with fewer objects: the bytes are identical (tests/test_perf_equivalence.py). Signed
+# frame with fewer objects: the bytes are identical (tests/geopid/lab/test_perf_equivalence.py). Signed
 # links, MAVLink 1 and a pymavlink without fastcrc take pymavlink's own _pack.
 
 _HEADER2 = struct.Struct("<BBBBBBBHB")
@@ -132,15 +172,22 @@ _MAVLINK2 = float(mavlink2.WIRE_PROTOCOL_VERSION) == 2.0
 class _FastPack:
     """Mixin for a pymavlink message class: a cheaper ``_pack`` (same bytes, see above)."""
 
-    def _pack(self, mav, crc_extra, payload, force_mavlink1=False):  # type: ignore[no-untyped-def]
+    # pymavlink's MAVLink_message state that _pack writes (as pymavlink's own _pack does).
+    _header: Any
+    _payload: bytes
+    _crc: int
+    _msgbuf: bytearray
+
+    def _pack(self, mav: Any, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
         if force_mavlink1 or mav.signing.sign_outgoing or _MCRF4XX is None or not _MAVLINK2:
-            return super()._pack(mav, crc_extra, payload, force_mavlink1)  # type: ignore[misc]
+            # pymavlink's own (no message class overrides it): signing, MAVLink 1.
+            return bytes(mavlink2.MAVLink_message._pack(self, mav, crc_extra, payload, force_mavlink1))
         plen = len(payload)
         while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 truncates trailing zeros
             plen -= 1
         if plen != len(payload):
             payload = payload[:plen]
-        msg_id = self._header.msgId  # type: ignore[attr-defined]
+        msg_id = self._header.msgId
         seq, src, comp = mav.seq, mav.srcSystem, mav.srcComponent
         self._header = mavlink2.MAVLink_header(msg_id, 0, 0, plen, seq, src, comp)
         self._payload = payload
@@ -170,7 +217,7 @@ _BatteryStatus = _fast(M.MAVLink_battery_status_message)
 _ActuatorOutputStatus = _fast(M.MAVLink_actuator_output_status_message)
 
 
-class _Odometry(_FastPack, M.MAVLink_odometry_message):  # type: ignore[misc]
+class _Odometry(_FastPack, mavlink2.MAVLink_odometry_message):
     """ODOMETRY as :meth:`TelemetryEncoder.odometry` builds it, packed with one struct for the
     state fields and the covariance tail packed once (it never changes); same bytes as pymavlink."""
 
@@ -179,7 +226,7 @@ class _Odometry(_FastPack, M.MAVLink_odometry_message):  # type: ignore[misc]
     _cov_p: object = None
     _cov_v: object = None
 
-    def pack(self, mav, force_mavlink1=False):  # type: ignore[no-untyped-def]
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
         tail = self._tail
         if (
             tail is None
@@ -276,23 +323,13 @@ class TelemetryEncoder:
         n, e, d = sim.state.position
         lat, lon, alt = geo.to_global(float(n), float(e), float(d))
         self.home = Home((float(n), float(e), float(d)), lat, lon, alt)
+        # Bound once: the server builds every due stream through this table.
         self._builders: dict[int, Callable[[], mavlink2.MAVLink_message]] = {
-            M.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
-            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
-            M.MAVLINK_MSG_ID_ATTITUDE: self.attitude,
-            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self.attitude_quaternion,
-            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self.local_position_ned,
-            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self.global_position_int,
-            M.MAVLINK_MSG_ID_GPS_RAW_INT: self.gps_raw_int,
-            M.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
-            M.MAVLINK_MSG_ID_ODOMETRY: self.odometry,
-            M.MAVLINK_MSG_ID_HIGHRES_IMU: self.highres_imu,
-            M.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
-            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self.actuator_output_status,
-            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            msg_id: MethodType(m.build, self) for msg_id, m in MESSAGES.items()
         }
 
     def can_build(self, msg_id: int) -> bool:
+        """Whether ``msg_id`` is a message this encoder builds (a stream or on request)."""
         return msg_id in self._builders
 
     def build(self, msg_id: int) -> mavlink2.MAVLink_message:
@@ -334,6 +371,8 @@ class TelemetryEncoder:
             status = M.MAV_STATE_STANDBY
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, mode.custom_mode, status, 3)
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD SYS_STATUS 5 Hz, NORMAL 1 Hz
+    @stream(M.MAVLink_sys_status_message, onboard=5.0, gcs=1.0)
     def sys_status(self) -> mavlink2.MAVLink_sys_status_message:
         """SYS_STATUS: sensors present, enabled and healthy; controls enabled when armed.
 
@@ -360,27 +399,37 @@ class TelemetryEncoder:
             present, enabled, health, 200, BATTERY_CELLS * BATTERY_CELL_MV, -1, 100, 0, comm, c1, c2, c3, c4
         )
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD EXTENDED_SYS_STATE 5 Hz, NORMAL 1 Hz
+    @stream(M.MAVLink_extended_sys_state_message, onboard=5.0, gcs=1.0)
     def extended_sys_state(self) -> mavlink2.MAVLink_extended_sys_state_message:
         """EXTENDED_SYS_STATE: not a VTOL (``MAV_VTOL_STATE_UNDEFINED``, as PX4 for a multicopter)."""
         return _ExtendedSysState(M.MAV_VTOL_STATE_UNDEFINED, int(self.sim.vehicle.landed_state()))
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD ATTITUDE 100 Hz, NORMAL 15 Hz
+    @stream(M.MAVLink_attitude_message, onboard=100.0, gcs=15.0)
     def attitude(self) -> mavlink2.MAVLink_attitude_message:
         s = self.sim.state
         roll, pitch, yaw = euler_zyx_from_matrix(s.R)
         w = s.omega
         return _Attitude(self._t_ms, roll, pitch, yaw, w[0], w[1], w[2])
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD ATTITUDE_QUATERNION 50 Hz, NORMAL 10 Hz
+    @stream(M.MAVLink_attitude_quaternion_message, onboard=50.0, gcs=10.0)
     def attitude_quaternion(self) -> mavlink2.MAVLink_attitude_quaternion_message:
         s = self.sim.state
         q = quat_from_matrix(s.R)
         w = s.omega
         return _AttitudeQuaternion(self._t_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], [0.0, 0.0, 0.0, 0.0])
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD LOCAL_POSITION_NED 30 Hz, NORMAL 1 Hz
+    @stream(M.MAVLink_local_position_ned_message, onboard=30.0, gcs=1.0)
     def local_position_ned(self) -> mavlink2.MAVLink_local_position_ned_message:
         s = self.sim.state
         p, v = s.position, s.velocity
         return _LocalPositionNed(self._t_ms, p[0], p[1], p[2], v[0], v[1], v[2])
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD GLOBAL_POSITION_INT 50 Hz, NORMAL 5 Hz
+    @stream(M.MAVLink_global_position_int_message, onboard=50.0, gcs=5.0)
     def global_position_int(self) -> mavlink2.MAVLink_global_position_int_message:
         s = self.sim.state
         lat, lon, alt = self._global()
@@ -399,6 +448,9 @@ class TelemetryEncoder:
             _cdeg(yaw),
         )
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD GPS_RAW_INT unlimited (every GPS sample; ours
+    # 10 Hz), NORMAL 1 Hz
+    @stream(M.MAVLink_gps_raw_int_message, onboard=10.0, gcs=1.0)
     def gps_raw_int(self) -> mavlink2.MAVLink_gps_raw_int_message:
         s = self.sim.state
         lat, lon, alt = self._global()
@@ -424,6 +476,8 @@ class TelemetryEncoder:
             0,
         )
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD HOME_POSITION 0.5 Hz, NORMAL 0.5 Hz
+    @stream(M.MAVLink_home_position_message, onboard=0.5, gcs=0.5)
     def home_position(self) -> mavlink2.MAVLink_home_position_message:
         h = self.home
         return _HomePosition(
@@ -440,6 +494,9 @@ class TelemetryEncoder:
             self.sim.t_us,
         )
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD ODOMETRY 30 Hz (in lockstep: once per tick,
+    # set by the server), not in NORMAL
+    @stream(M.MAVLink_odometry_message, onboard=30.0, gcs=0.0)
     def odometry(self) -> mavlink2.MAVLink_odometry_message:
         s = self.sim.state
         q = quat_from_matrix(s.R).tolist()
@@ -471,6 +528,8 @@ class TelemetryEncoder:
         msg._tail, msg._cov_p, msg._cov_v = _ODOMETRY_TAIL, pose_cov, vel_cov
         return msg
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD HIGHRES_IMU 50 Hz, not in NORMAL
+    @stream(M.MAVLink_highres_imu_message, onboard=50.0, gcs=0.0)
     def highres_imu(self) -> mavlink2.MAVLink_highres_imu_message:
         """HIGHRES_IMU: specific force ``R^T (a - g e3)`` and rates in FRD, field, pressure."""
         s = self.sim.state
@@ -499,6 +558,8 @@ class TelemetryEncoder:
             0,
         )
 
+    # PX4 mavlink_main.cpp configure_streams_to_default: ONBOARD BATTERY_STATUS 0.5 Hz, NORMAL 0.5 Hz
+    @stream(M.MAVLink_battery_status_message, onboard=0.5, gcs=0.5)
     def battery_status(self) -> mavlink2.MAVLink_battery_status_message:
         cells = [BATTERY_CELL_MV] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
         return _BatteryStatus(
@@ -518,10 +579,14 @@ class TelemetryEncoder:
             0,
         )
 
+    # Not a PX4 default stream: ours, 10 Hz on the onboard link (the rotor commands), off on the GCS link.
+    @stream(M.MAVLink_actuator_output_status_message, onboard=10.0, gcs=0.0)
     def actuator_output_status(self) -> mavlink2.MAVLink_actuator_output_status_message:
         u = [float(x) for x in self.sim.actuation.commands]
         return _ActuatorOutputStatus(self.sim.t_us, len(u), u + [0.0] * (32 - len(u)))
 
+    # PX4 sends it when asked (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES), never as a stream.
+    @on_request(M.MAVLink_autopilot_version_message)
     def autopilot_version(self) -> mavlink2.MAVLink_autopilot_version_message:
         uid = 0x5349_4D42_0000_0000 | self.sysid  # "SIMB" + sysid
         return M.MAVLink_autopilot_version_message(
@@ -538,6 +603,13 @@ class TelemetryEncoder:
             uid,
             [0] * 18,
         )
+
+
+#: Default rates (Hz; 0 off) of the offboard-API link's and the GCS link's streams, by message id.
+ONBOARD_RATES: dict[int, float] = {i: m.rates.onboard for i, m in MESSAGES.items() if m.rates is not None}
+GCS_RATES: dict[int, float] = {i: m.rates.gcs for i, m in MESSAGES.items() if m.rates is not None}
+#: Message ids of the streams (SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL accept these).
+STREAMABLE = frozenset(ONBOARD_RATES)
 
 
 def statustext_messages(severity: int, text: str, chunk_id: int) -> list[mavlink2.MAVLink_statustext_message]:

@@ -48,6 +48,7 @@ as soon as it is not on ground.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,9 +104,16 @@ class Counters:
 
 
 def tilt_deg(state: VehicleState) -> float:
-    """Angle (deg) between body z and world z."""
-    c = max(-1.0, min(1.0, float(state.R[2, 2])))
-    return math.degrees(math.acos(c))
+    """Angle (deg) between body z and world z, in [0, 180].
+
+    The tilt is the angle of the smallest rotation taking world z onto body z
+    (``R e3``), so heading does not count: not ``geopid.so3.angle(R)``, which is the
+    whole rotation's angle and would call a level vehicle facing east "tilted 90 deg".
+    Written in the same atan2 form as :func:`geopid.so3.angle` (``atan2(|sin|, cos)``:
+    accurate near 0 and 180 deg, where acos of ``R[2, 2]`` loses digits).
+    """
+    r = state.R
+    return math.degrees(math.atan2(math.hypot(float(r[0, 2]), float(r[1, 2])), float(r[2, 2])))
 
 
 class Vehicle:
@@ -139,6 +147,9 @@ class Vehicle:
         self._state_valid = True
         self._invalid_reason = ""
         self._mode_changes = 0
+        #: called ``(armed, why)`` on every arming and disarming (the flight log follows it);
+        #: ``why`` is the reason of the STATUSTEXT ("external command", "landing", ...).
+        self.on_arming: Callable[[bool, str], None] | None = None
 
     # -- queries ---------------------------------------------------------------------------
 
@@ -241,6 +252,8 @@ class Vehicle:
         self._taken_off = not self._landed
         self._landed_since = t if self._landed else None
         self._notice(Severity.INFO, "Armed by external command")
+        if self.on_arming is not None:
+            self.on_arming(True, "external command")
         if self._mode in _HOLD_LIKE + (Mode.TAKEOFF, Mode.LAND):
             self.navigator.enter(self._mode, state)
         return Result.ACCEPTED
@@ -260,6 +273,8 @@ class Vehicle:
         self._notice(Severity.INFO, f"Disarmed by {why}")
         self._failsafe = False
         self._failsafe_action_at = math.inf
+        if self.on_arming is not None:
+            self.on_arming(False, why)
 
     def request_mode(self, t: float, state: VehicleState, mode: Mode | None, what: str = "") -> Result:
         """Switch to ``mode`` (None: a PX4 mode number we do not know; ``what`` names it)."""

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -164,17 +165,9 @@ class PositionController:
         self.max_thrust = float(max_thrust)
 
     @classmethod
-    def from_config(cls, gains: object, mass: float, gravity: float) -> PositionController:
-        """From a :class:`scenario.PositionGains` and the airframe's mass and gravity."""
-        return cls(
-            mass,
-            gravity,
-            gains.P,
-            gains.L_v,
-            gains.max_tilt_deg,
-            gains.min_thrust,  # type: ignore[attr-defined]
-            gains.max_thrust,
-        )  # type: ignore[attr-defined]
+    def from_config(cls, gains: Any, mass: float, gravity: float) -> PositionController:
+        """From a :class:`geopid.scenario.PositionGains` and the airframe's mass and gravity."""
+        return cls(mass, gravity, gains.P, gains.L_v, gains.max_tilt_deg, gains.min_thrust, gains.max_thrust)
 
     def demand(self, position: Array, velocity: Array, ref: ReferenceSample) -> Array:
         """``A = m g e3 + P b~ + L_v v~ - m a_d`` (3,) N, world NED (``position``, ``velocity``: (3,) arrays)."""

@@ -58,6 +58,7 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from geopid.sitl.ports import ephemeral_udp_socket
 from sim_bridge.udp import Address, receive_datagrams, send_datagram
 
 UP = "up"  # client -> server
@@ -214,7 +215,8 @@ class FaultProxy:
         server_bind: address the server (vehicle) sends to, e.g. ``("127.0.0.1", 14540 + i)``.
         client_peer: where the client (companion) listens, e.g. ``("127.0.0.1", P)``.
         server_peer: the server's address before it speaks (``("127.0.0.1", 14580 + i)``), or None.
-        client_bind: local address of the client-side socket (default ephemeral on 127.0.0.1).
+        client_bind: local address of the client-side socket (default: a kernel-chosen port on
+            127.0.0.1 that is no SITL instance's port, :func:`geopid.sitl.ports.ephemeral_udp_socket`).
         up, down: faults of each direction.
         seed: seed of the fault decisions (each direction gets its own stream).
         learn_peers: follow the address each side last heard from (default True).
@@ -235,13 +237,19 @@ class FaultProxy:
         learn_peers: bool = True,
     ) -> None:
         self._server_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._server_sock.bind(server_bind)
-            self._client_sock.bind(client_bind)
+            if client_bind[1] == 0:
+                self._client_sock = ephemeral_udp_socket(client_bind[0])
+            else:
+                self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                try:
+                    self._client_sock.bind(client_bind)
+                except OSError:
+                    self._client_sock.close()
+                    raise
         except OSError:
             self._server_sock.close()
-            self._client_sock.close()
             raise
         for s in (self._server_sock, self._client_sock):
             s.setblocking(False)

@@ -79,7 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.save:
         import numpy as np
 
-        arrays = {k: v for k, v in vars(res).items() if isinstance(v, np.ndarray)}
+        arrays: dict[str, Any] = {k: v for k, v in vars(res).items() if isinstance(v, np.ndarray)}
         try:
             np.savez_compressed(args.save, **arrays)
         except OSError as exc:

@@ -13,7 +13,7 @@ last ``metrics_window`` s of the mission).
 Why real time and not lockstep: in lockstep the vehicle waits for each set-point,
 so a delay on the wire costs wall time and nothing in simulated time -- a latency
 study there measures nothing. (Lockstep + loss is a protocol test instead; see
-``tests/test_link_faults.py``.)
+``tests/geopid/lab/test_link_faults.py``.)
 
 Usage::
 
@@ -25,7 +25,7 @@ Writes ``OUT/link_faults.json`` (one record per flight) and ``OUT/link_faults.md
 
 The module is also the harness the reliability tests and ``scripts/soak.py`` use:
 :class:`MavWatch` (a GCS-side observer of a vehicle), :func:`start_companion`,
-:func:`fly_through_proxy`, :func:`read_state_log`; and ``tests/test_fuzz_vehicle.py``
+:func:`fly_through_proxy`, :func:`read_state_log`; and ``tests/sim_bridge/test_fuzz_vehicle.py``
 its reader loop and poll (:func:`receive_messages`, :func:`wait_until`).
 """
 
@@ -51,54 +51,22 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M
 
-from companion.sitl import VehicleProcess, _child_setup, find_free_instance, stop_process_group
 from geopid.lab.fault_proxy import FaultProxy, LinkFaults
-
-PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
-PX4_AUTO = {2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
-
-
-def mode_name(custom_mode: int) -> str:
-    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-    name = PX4_MAIN.get(main, f"MODE{main}")
-    return f"{name}.{PX4_AUTO.get(sub, sub)}" if main == 4 else name
+from geopid.mavlink.px4_modes import mode_name
+from geopid.sitl.instances import allocate
+from geopid.sitl.ports import ephemeral_udp_socket, free_udp_port
+from geopid.sitl.processes import CompanionProcess, VehicleProcess, stop_process_group
 
 
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that is free now (outside the SITL ranges in practice)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def companion_command() -> list[str]:
-    beside = Path(sys.executable).parent / "companion"
-    if beside.is_file() and os.access(beside, os.X_OK):
-        return [str(beside)]
-    return [sys.executable, "-m", "companion.cli"]
-
-
-def start_companion(args: Sequence[str], log_path: Path, env: dict[str, str] | None = None) -> subprocess.Popen:
-    """``companion ARGS...`` as a child in its own session (stdout+stderr to ``log_path``)."""
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    out = open(log_path, "wb")
-    try:
-        return subprocess.Popen(
-            companion_command() + list(args),
-            stdin=subprocess.DEVNULL,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {})},
-            preexec_fn=_child_setup,
-        )
-    finally:
-        out.close()
+def start_companion(args: Sequence[str], log_path: Path, env: dict[str, str] | None = None) -> CompanionProcess:
+    """``companion ARGS...`` as a child in its own session (stdout+stderr to ``log_path``), started."""
+    return CompanionProcess(args, env=env, log_path=log_path).start()
 
 
 stop_process = stop_process_group  # the soak and the study stop their companions the same way
 
 
-def kill9(p: subprocess.Popen) -> None:
+def kill9(p: CompanionProcess | subprocess.Popen[bytes]) -> None:
     """``kill -9`` the process itself (not its session)."""
     os.kill(p.pid, signal.SIGKILL)
     p.wait(timeout=5.0)
@@ -181,8 +149,7 @@ class MavWatch:
     def __init__(self, instance: int, port: int | None = None) -> None:
         self.sysid = instance + 1
         self.target = ("127.0.0.1", 18570 + instance if port is None else port)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
+        self.sock = ephemeral_udp_socket("127.0.0.1")
         self.sock.settimeout(0.05)
         self._mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self._rx = M.MAVLink(None)
@@ -364,9 +331,18 @@ class FlightSpec:
 def fly_through_proxy(
     spec: FlightSpec, workdir: Path, instance: int | None = None, timeout: float | None = None
 ) -> dict[str, Any]:
-    """Fly ``spec`` (vehicle, proxy, companion as above); returns one result record."""
+    """Fly ``spec`` (vehicle, proxy, companion as above); returns one result record.
+
+    ``instance``: the SITL instance (the caller's lease); None: one leased here for the flight.
+    """
+    if instance is not None:
+        return _fly_through_proxy(spec, workdir, int(instance), timeout)
+    with allocate(160) as lease:
+        return _fly_through_proxy(spec, workdir, lease.instance, timeout)
+
+
+def _fly_through_proxy(spec: FlightSpec, workdir: Path, i: int, timeout: float | None) -> dict[str, Any]:
     workdir.mkdir(parents=True, exist_ok=True)
-    i = find_free_instance(160) if instance is None else instance
     tag = f"{spec.mode}-l{spec.loss:g}-d{spec.latency_ms:g}-{i}"
     cport = free_udp_port()
     proxy = FaultProxy(
@@ -477,7 +453,7 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
         result = (
             "ok"
             if r.get("ok")
-            else ("timeout" if r.get("timed_out") else f"FAILED: {clean_error(r.get('error'))[:60]}")
+            else ("timeout" if r.get("timed_out") else f"FAILED: {clean_error(r.get('error') or '')[:60]}")
         )
         lines.append(
             f"| {r['mode']} | {r['loss'] * 100:g} | {r['latency_ms']:g} | {result} | {_fmt(r.get('att_rms_deg'))} | "
@@ -569,7 +545,10 @@ def format_summary(rows: Sequence[dict[str, Any]]) -> str:
     ]
     for (mode, loss, lat), rs in cells.items():
         ok = [r for r in rs if r.get("ok")]
-        med = lambda k: sorted(r[k] for r in ok)[len(ok) // 2] if ok else None  # noqa: E731
+
+        def med(k: str, ok: list[dict[str, Any]] = ok) -> Any:
+            return sorted(r[k] for r in ok)[len(ok) // 2] if ok else None
+
         why = sorted({clean_error(r.get("error") or "?").split(":")[0][:50] for r in rs if not r.get("ok")})
         lines.append(
             f"| {mode} | {loss * 100:g} | {lat:g} | {len(ok)}/{len(rs)} | {_fmt(med('att_rms_deg'))} | "

@@ -1,27 +1,28 @@
-"""In-process closed loop: plant + reference + position loop + attitude law (+ mixer), no MAVLink.
+"""In-process closed loop: plant + ``ControlStack``, no MAVLink.
 
-This is the composition the paper study, the benchmarks and the tests fly
-(docs/CONTRACTS.md: in-process composition lives in ``scripts/`` and
-``tests/`` only, because ``companion`` and ``sim_bridge`` never import each
-other).
+This is the flight the paper study, the benchmarks and the tests fly. The control
+step is the companion's own, ``companion.control_stack.ControlStack.step`` (the one
+place it is composed), in the output mode of ``plant.actuation``: ``"wrench"`` (thrust
+and torque demand applied directly) or ``"motors"`` (through the allocator).
+``geopid.lab`` may import both ``companion`` and ``sim_bridge``; they never import
+each other.
 
 One flight (:func:`run_flight`), at physics step ``h = plant.physics_dt`` and
-control period ``control.dt`` (a whole number ``n`` of physics steps):
+control period ``n h`` (``n`` = ``Scenario.control_steps`` physics steps per tick):
 
 1. every control tick ``k`` (time ``t_k``): the measured state (the true state
-   plus optional white noise from the seed) -> reference sample at ``t_k`` ->
-   position loop (thrust ``f``, ``R_d``) -> attitude reference (the paper's
-   finite difference on SO(3) at the control period, or the analytic one) ->
-   attitude law ``update(R, Omega, ref, dt, saturated)`` -> torque ``tau``;
-   with ``actuation = "motors"`` the allocator turns ``(tau, f)`` into rotor
-   commands and its ``saturated`` flag goes to the next ``update`` (anti-windup);
-2. the command is held (zero-order hold) over the ``n`` physics steps
+   plus optional white noise from the seed) and the reference sample at ``t_k``
+   -> ``ControlStack.step`` (position loop, attitude reference, attitude law, and
+   with ``"motors"`` the allocator, whose ``saturated`` flag goes to the law's next
+   update: anti-windup);
+2. the set-point is held (zero-order hold) over the ``n`` physics steps
    (``Quadrotor.step_wrench(f, tau)`` or ``Quadrotor.step(commands)``).
 
 Every physics step is recorded (state at ``t_k`` and the command held over
 ``[t_k, t_k + h)``); the attitude error is the angle of ``Q = R_d^T R`` (paper
-(3)) and the rate error ``|omega|``, ``omega = Omega - Q^T Omega_d`` (paper (4)),
-both against the latest control tick's reference.
+(3), ``geopid.so3.angle_batch``) and the rate error ``|omega|``,
+``omega = Omega - Q^T Omega_d`` (paper (4)), both against the latest control tick's
+reference.
 
 The loop never raises for a flight that goes wrong: on a non-finite value, a
 position error above :data:`DIVERGED_POSITION_M`, a body rate above
@@ -41,20 +42,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from companion.control.attitude import make_attitude_controller
-from companion.control.attitude_reference import (
-    AnalyticAttitudeReference,
-    AttitudeReference,
-    FiniteDifferenceAttitudeReference,
-)
-from companion.control.position import PositionController
 from companion.control.reference import Reference, make_reference
+from companion.control_stack import ControlOutput, ControlStack
 from companion.metrics import METRIC_KEYS, steady_state_metrics
+from companion.outputs import MotorSetpoint, OutputMode, WrenchSetpoint
 from geopid.scenario import Scenario, ScenarioError, load_scenario
-from geopid.so3 import exp, matrix_from_euler_zyx
+from geopid.so3 import angle_batch, exp, matrix_from_euler_zyx
 from mixer import Airframe
 from mixer.airframe import resolve_airframe
-from mixer.allocation import Allocator
 from sim_bridge.plant import Quadrotor, SinusoidDisturbance, VehicleState
 
 Array = NDArray[np.float64]
@@ -174,20 +169,27 @@ class Components:
     airframe: Airframe
     quad: Quadrotor
     reference: Reference
-    position: PositionController
-    attitude_reference: FiniteDifferenceAttitudeReference | AnalyticAttitudeReference
-    controller: Any
-    allocator: Allocator | None
+    stack: ControlStack
+
+    @property
+    def controller(self) -> Any:
+        """The attitude law the stack flies."""
+        return self.stack.attitude
+
+
+#: ``plant.actuation`` -> the control stack's output mode.
+ACTUATION_MODES = {"wrench": OutputMode.WRENCH, "motors": OutputMode.MOTORS}
 
 
 def build(sc: Scenario, controller: Any = None) -> Components:
-    """Plant, reference, position loop, attitude reference, attitude law and allocator of ``sc``.
+    """Plant, reference and control stack (``plant.actuation``'s output mode) of ``sc``.
 
     Args:
         controller: an attitude law object with ``update(R, Omega, ref, dt, saturated)``
             (any that follows the interface); ``None`` builds ``control.attitude``.
 
     Raises:
+        ScenarioError: ``control.attitude`` is not a registered law.
         ValueError: a value the components refuse (the message names it).
     """
     af = scenario_airframe(sc)
@@ -199,22 +201,24 @@ def build(sc: Scenario, controller: Any = None) -> Components:
         ground=sc.plant.ground,
     )
     ref = make_reference(sc.reference)
-    g = sc.control.position_gains
-    pc = PositionController(af.mass, af.gravity, g.P, g.L_v, g.max_tilt_deg, g.min_thrust, g.max_thrust)
-    if sc.reference.omega_d == "analytic":
-        ar: Any = AnalyticAttitudeReference(af.mass, af.gravity, g.P, g.L_v, mode="feedback")
-    else:
-        ar = FiniteDifferenceAttitudeReference(sc.control.dt)
-    ctrl = controller if controller is not None else make_attitude_controller(sc.control, af)
-    if not callable(getattr(ctrl, "update", None)):
-        raise ValueError(f"controller: expected an object with update(R, Omega, ref, dt, saturated), got {ctrl!r}")
-    alloc = Allocator(af, airmode=sc.control.airmode) if sc.plant.actuation == "motors" else None
-    return Components(sc, af, quad, ref, pc, ar, ctrl, alloc)
+    ctrl_dt = sc.control_steps * sc.plant.physics_dt
+    stack = ControlStack(sc, af, ACTUATION_MODES[sc.plant.actuation], ctrl_dt, attitude=controller)
+    return Components(sc, af, quad, ref, stack)
 
 
 # --------------------------------------------------------------------------
 # The loop
 # --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class _Measured:
+    """The measured state the control step sees (the true state plus noise)."""
+
+    position: Array
+    velocity: Array
+    R: Array
+    omega: Array
 
 
 def _integrator_state(ctrl: Any) -> Any:
@@ -255,20 +259,13 @@ def run_flight(
     elif overrides:
         raise ValueError("run_flight: overrides apply only when the scenario is given by name or path")
     comp = build(sc, controller)
-    quad, ref, pc, ar, ctrl, alloc = (
-        comp.quad,
-        comp.reference,
-        comp.position,
-        comp.attitude_reference,
-        comp.controller,
-        comp.allocator,
-    )
-    if callable(getattr(ctrl, "reset", None)):
-        ctrl.reset()
+    quad, ref, stack = comp.quad, comp.reference, comp.stack
+    ctrl = stack.attitude
+    stack.reset()
     rng = np.random.default_rng(sc.seed if seed is None else seed)
     h = sc.plant.physics_dt
     n_sub = sc.control_steps
-    ctrl_dt = n_sub * h
+    ctrl_dt = stack.dt
     T = sc.duration if duration is None else float(duration)
     n_steps = int(round(T / h))
     n_rot = quad.n_rotors
@@ -276,8 +273,7 @@ def run_flight(
     noise = sc.noise
     noisy = noise.position_std > 0 or noise.velocity_std > 0 or noise.attitude_std_deg > 0 or noise.omega_std > 0
     att_std = math.radians(noise.attitude_std_deg)
-    analytic = isinstance(ar, AnalyticAttitudeReference)
-    motors = alloc is not None
+    motors = stack.mode is OutputMode.MOTORS
     ground = sc.plant.ground
 
     # records
@@ -302,15 +298,11 @@ def run_flight(
     psat_ = np.zeros(n_steps, dtype=bool)
 
     diverged, reason = False, ""
-    saturated = False
-    tau = np.zeros(3)
-    tau_del = tau
-    f = f_del = 0.0
-    cmds = None
-    att: AttitudeReference | None = None
+    cmds: Array = np.empty(0)  # the held set-point: rotor commands ("motors") or (f, tau) ("wrench")
+    f_held, tau_held = 0.0, np.zeros(3)
+    out: ControlOutput | None = None
     s = None
     fi = None
-    psat = False
     k = 0
     wall0 = time.perf_counter()
     try:
@@ -319,56 +311,52 @@ def run_flight(
             if k % n_sub == 0:
                 # ---- control tick
                 s = ref.sample(t)
+                measured: Any = state
                 if noisy:
-                    p_m = state.position + rng.normal(0.0, noise.position_std, 3)
-                    v_m = state.velocity + rng.normal(0.0, noise.velocity_std, 3)
-                    R_m = state.R @ exp(rng.normal(0.0, att_std, 3))
-                    w_m = state.omega + rng.normal(0.0, noise.omega_std, 3)
-                else:
-                    p_m, v_m, R_m, w_m = state.position, state.velocity, state.R, state.omega
-                out = pc.update(p_m, v_m, R_m, s)
-                f = out.thrust
-                psat = out.saturated.any
-                if analytic:
-                    att = ar.update(s, out.A, R=R_m, omega=w_m, velocity=v_m, thrust=f)  # type: ignore[call-arg]
-                else:
-                    att = ar.update(out.R_d)  # type: ignore[call-arg]
-                tau = np.asarray(ctrl.update(R_m, w_m, att, ctrl_dt, saturated=saturated), dtype=float)
-                if motors:
-                    res = alloc.allocate(tau, f)  # type: ignore[union-attr]
-                    cmds = res.commands
-                    saturated = bool(res.saturated)
-                    tau_del, f_del = res.torque, res.thrust
-                else:
-                    tau_del, f_del = tau, f
+                    measured = _Measured(
+                        state.position + rng.normal(0.0, noise.position_std, 3),
+                        state.velocity + rng.normal(0.0, noise.velocity_std, 3),
+                        state.R @ exp(rng.normal(0.0, att_std, 3)),
+                        state.omega + rng.normal(0.0, noise.omega_std, 3),
+                    )
+                out = stack.step(measured, s)
+                sp = out.setpoint
+                if isinstance(sp, MotorSetpoint):
+                    cmds = sp.commands
+                elif isinstance(sp, WrenchSetpoint):
+                    f_held, tau_held = sp.thrust, sp.torque
                 fi = _integrator_state(ctrl)
+            assert out is not None and s is not None
             # ---- record the state at t_k and the command held over the step
             t_[k] = t
             pos_[k] = state.position
             vel_[k] = state.velocity
             R_[k] = state.R
             om_[k] = state.omega
-            pd_[k] = s.position  # type: ignore[union-attr]
-            vd_[k] = s.velocity  # type: ignore[union-attr]
-            yd_[k] = s.yaw  # type: ignore[union-attr]
-            Rd_[k] = att.R_d  # type: ignore[union-attr]
-            Od_[k] = att.Omega_d  # type: ignore[union-attr]
-            dOd_[k] = att.dOmega_d  # type: ignore[union-attr]
-            tau_[k] = tau
-            taud_[k] = tau_del
-            f_[k] = f
-            fd_[k] = f_del
+            pd_[k] = s.position
+            vd_[k] = s.velocity
+            yd_[k] = s.yaw
+            Rd_[k] = out.R_d
+            Od_[k] = out.Omega_d
+            dOd_[k] = out.dOmega_d
+            tau_[k] = out.torque_demand
+            taud_[k] = out.torque
+            f_[k] = out.thrust_demand
+            fd_[k] = out.thrust_n
             if fi is not None:
                 FI_[k] = fi
             if motors:
                 u_[k] = cmds
-            sat_[k] = saturated
-            psat_[k] = psat
+            sat_[k] = out.actuator_saturated
+            psat_[k] = out.position_saturated
             # ---- physics
-            state = quad.step(state, cmds, h) if motors else quad.step_wrench(state, f, tau, h)
+            if motors:
+                state = quad.step(state, cmds, h)
+            else:
+                state = quad.step_wrench(state, f_held, tau_held, h)
             k += 1
             # ---- lost?
-            pe = state.position - s.position  # type: ignore[union-attr]
+            pe = state.position - s.position
             w = state.omega
             if float(pe @ pe) > DIVERGED_POSITION_M**2:
                 diverged, reason = True, f"position error above {DIVERGED_POSITION_M} m at t = {k * h:.2f} s"
@@ -376,7 +364,7 @@ def run_flight(
             if float(w @ w) > DIVERGED_RATE**2:
                 diverged, reason = True, f"body rate above {DIVERGED_RATE} rad/s at t = {k * h:.2f} s"
                 break
-            if ground and state.position[2] >= 0.0 and s.position[2] < -0.1:  # type: ignore[union-attr]
+            if ground and state.position[2] >= 0.0 and s.position[2] < -0.1:
                 diverged, reason = True, f"hit the ground at t = {k * h:.2f} s"
                 break
     except (ValueError, FloatingPointError, OverflowError, ZeroDivisionError, np.linalg.LinAlgError) as exc:
@@ -386,9 +374,7 @@ def run_flight(
     n = k
     R_, Rd_, Od_ = R_[:n], Rd_[:n], Od_[:n]
     Q = np.einsum("nji,njk->nik", Rd_, R_)  # Q = R_d^T R (paper (3))
-    tr = np.clip(0.5 * (Q[:, 0, 0] + Q[:, 1, 1] + Q[:, 2, 2] - 1.0), -1.0, 1.0)
-    sv = 0.5 * np.stack((Q[:, 2, 1] - Q[:, 1, 2], Q[:, 0, 2] - Q[:, 2, 0], Q[:, 1, 0] - Q[:, 0, 1]), axis=1)
-    ang = np.degrees(np.arctan2(np.linalg.norm(sv, axis=1), tr))
+    ang = np.degrees(angle_batch(Q))
     w_err = om_[:n] - np.einsum("nji,nj->ni", Q, Od_)  # omega = Omega - Q^T Omega_d (paper (4))
     name = getattr(ctrl, "name", type(ctrl).__name__)
     return FlightResult(
@@ -469,6 +455,7 @@ def fly(
 
 
 __all__ = [
+    "ACTUATION_MODES",
     "METRIC_KEYS",
     "Components",
     "FlightResult",

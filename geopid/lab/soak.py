@@ -35,6 +35,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,8 +43,9 @@ from typing import Any
 import psutil
 
 from companion.daemon import ctl
-from companion.sitl import VehicleProcess, find_free_instance
 from geopid.lab.link_faults import MavWatch, start_companion, stop_process
+from geopid.sitl.instances import InstanceLease, allocate
+from geopid.sitl.processes import CompanionProcess, VehicleProcess
 
 # (scenario, mode, mission seconds): cycled in this order.
 DEFAULT_PLAN = (
@@ -125,7 +127,7 @@ def run_soak(
     plan: tuple[tuple[str, str, float], ...] = DEFAULT_PLAN,
     instance: int | None = None,
     wall_limit: float | None = None,
-    log=print,
+    log: Callable[[str], None] = print,
     settle_between: bool = True,
 ) -> SoakResult:
     """Fly the plan in a loop until ``sim_seconds`` of simulated time; returns the measurements.
@@ -134,14 +136,19 @@ def run_soak(
     disarmed (see the comment at the use).
     """
     out.mkdir(parents=True, exist_ok=True)
-    i = find_free_instance(200) if instance is None else instance
+    lease: InstanceLease | None = None
+    if instance is None:
+        lease = allocate(200)  # held for the whole soak
+        i = lease.instance
+    else:
+        i = int(instance)
     csv_path = out / "vehicle.csv"
     sock = out / "companion.sock"
     res = SoakResult()
     vehicle = VehicleProcess(
         i, scenario="figure-eight", lockstep=True, extra_args=["--log", str(csv_path)], log_path=out / "vehicle.log"
     )
-    daemon = None
+    daemon: CompanionProcess | None = None
     t0 = time.monotonic()
     wall_limit = wall_limit if wall_limit is not None else 3.0 * sim_seconds + 300.0
     try:
@@ -197,7 +204,7 @@ def run_soak(
                         "sim_t_end": watch.sim_t,
                     }
                 )
-                for name, pid in (("vehicle", vehicle.proc.pid), ("companion", daemon.pid)):
+                for name, pid in (("vehicle", vehicle.pid), ("companion", daemon.pid)):
                     res.rss.setdefault(name, []).append((watch.sim_t, _rss(pid)))
                 log(
                     f"flight {k:3d} {scenario:12s} {mode:8s} {seconds:4.0f} s: "
@@ -219,7 +226,7 @@ def run_soak(
                     if not watch.wait(disarmed, 10.0, step=0.1):
                         res.problems.append(f"after flight {k - 1}: the daemon still sees the vehicle armed")
             res.sim_s = watch.sim_t
-            res.alive = {"vehicle": vehicle.alive, "companion": daemon.poll() is None}
+            res.alive = {"vehicle": vehicle.alive, "companion": daemon.alive}
             kinds: dict[str, int] = {}
             for t in watch.texts:
                 key = " ".join(t.text.split()[:3])
@@ -234,6 +241,8 @@ def run_soak(
     finally:
         stop_process(daemon)
         vehicle.stop()
+        if lease is not None:
+            lease.release()
     res.wall_s = time.monotonic() - t0
     for name in ("vehicle.log", "companion.log"):
         text = (out / name).read_text(errors="replace") if (out / name).exists() else ""

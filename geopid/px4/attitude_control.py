@@ -173,10 +173,12 @@ class AttitudeControl:
 
     @property
     def yaw_weight(self) -> float:
+        """``MC_YAW_WEIGHT`` as clamped to [0, 1]."""
         return self._yaw_w
 
     @property
     def rate_limit(self) -> Array:
+        """Per-axis body-rate limits (3,), rad/s, body FRD."""
         return self._rate_limit.copy()
 
     def update(

@@ -4,7 +4,7 @@
 ``mc_att_control``) and :class:`~geopid.px4.rate_control.RateControl` (PX4
 ``mc_rate_control`` / ``src/lib/rate_control``) and scales the normalized torque to
 N m for one airframe (:func:`geopid.px4.thrust_mapping.torque_scale`). It follows
-the companion's attitude-controller interface (``docs/CONTRACTS.md``)::
+the companion's attitude-controller interface (docs/ARCHITECTURE.md section 11)::
 
     update(R, omega, ref, dt, saturated=False) -> torque (3,)
 

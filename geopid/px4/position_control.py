@@ -346,6 +346,7 @@ class PositionControl:
 
     @property
     def hover_thrust(self) -> float:
+        """Normalized hover thrust in [0.001, 1] (``MPC_THR_HOVER``)."""
         return self._hover_thrust
 
     # -- the law -----------------------------------------------------------------

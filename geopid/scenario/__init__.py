@@ -7,7 +7,6 @@ paper scenario; every result that says "paper-helix" loads it.
 
 from geopid.scenario.config import (
     ACTUATIONS,
-    ATTITUDE_KINDS,
     REFERENCE_KINDS,
     AttitudeGains,
     ControlConfig,
@@ -28,7 +27,6 @@ from geopid.scenario.config import (
 
 __all__ = [
     "ACTUATIONS",
-    "ATTITUDE_KINDS",
     "REFERENCE_KINDS",
     "AttitudeGains",
     "ControlConfig",

@@ -16,7 +16,7 @@ is the geometric PD.
 
 Units: SI, angles in rad unless the key name ends in ``_deg``; world frame NED.
 The module imports only the standard library (``scenario`` may import numpy,
-per docs/CONTRACTS.md, but needs nothing from it).
+per docs/ARCHITECTURE.md section 1, but needs nothing from it).
 """
 
 from __future__ import annotations
@@ -49,7 +49,6 @@ DISTURBANCE_KINDS = ("none", "sinusoid")
 REFERENCE_KINDS = ("helix", "hover", "step", "figure_eight", "spin", "waypoints")
 OMEGA_D_METHODS = ("finite_difference", "analytic")
 HEADINGS = ("tangent", "fixed")
-ATTITUDE_KINDS = ("geometric_pid", "geometric_pd", "euler_pid", "euler_pid_unwrapped", "px4_cascade")
 VARIANTS = ("paper", "corrected")
 
 Vec3 = tuple[float, float, float]
@@ -217,7 +216,10 @@ class ControlConfig:
 
     Attributes:
         rate: control rate (Hz); its period must be a whole number of physics steps.
-        attitude: attitude law, one of :data:`ATTITUDE_KINDS`.
+        attitude: attitude law, a name registered in ``companion.control.attitude.registry``
+            (this loader checks only that it is a name: ``geopid.scenario`` does not import
+            ``companion``; the registry refuses an unknown one, with a did-you-mean, when
+            the law is built or the scenario checked: ``check_control``).
         variant: geometric PID variant, ``"paper"`` (eq. 10-11 as published) or ``"corrected"``.
         airmode: allocator airmode with ``actuation = "motors"`` (``"off"``, PX4's
             default ``MC_AIRMODE = 0``, ``"rp"``, ``"rpy"``).
@@ -333,6 +335,20 @@ def _str() -> Checker:
     return check
 
 
+_NAME = re.compile(r"[a-z][a-z0-9_]*")
+
+
+def _name() -> Checker:
+    """A registered name of another package (lower case, digits, ``_``), checked there."""
+
+    def check(v: Any, key: str) -> str:
+        if not isinstance(v, str) or not _NAME.fullmatch(v):
+            raise ScenarioError(f"{key}: expected a name (lower-case letters, digits, _), got {v!r}")
+        return v
+
+    return check
+
+
 def _enum(allowed: Sequence[str]) -> Checker:
     def check(v: Any, key: str) -> str:
         if not isinstance(v, str) or v not in allowed:
@@ -357,7 +373,7 @@ def _vec3(lo: float | None = None, lo_open: bool = False, unit: str = "", scalar
         what = "a number or a list of 3 numbers" if scalar_ok else "a list of 3 numbers"
         if not isinstance(v, list) or len(v) != 3:
             raise ScenarioError(f"{key}: expected {what}{' (' + unit + ')' if unit else ''}, got {v!r}")
-        return tuple(elem(x, f"{key}[{i}]") for i, x in enumerate(v))  # type: ignore[return-value]
+        return tuple(elem(x, f"{key}[{i}]") for i, x in enumerate(v))
 
     return check
 
@@ -438,7 +454,7 @@ SCHEMA: dict[str, Any] = {
     },
     "control": {
         "rate": _num(0.0, 10000.0, lo_open=True, unit="Hz"),
-        "attitude": _enum(ATTITUDE_KINDS),
+        "attitude": _name(),
         "variant": _enum(VARIANTS),
         "airmode": _enum(AIRMODES),
         "attitude_gains": {

@@ -16,6 +16,8 @@ speed on one vehicle; the ``*_batch`` functions take a leading batch axis.
 from geopid.so3.euler import euler_zyx_from_matrix, matrix_from_euler_zyx, wrap_angle
 from geopid.so3.maps import (
     angle,
+    angle_batch,
+    angle_entries,
     exp,
     exp_batch,
     hat,
@@ -39,6 +41,8 @@ from geopid.so3.quaternion import (
 
 __all__ = [
     "angle",
+    "angle_batch",
+    "angle_entries",
     "euler_zyx_from_matrix",
     "exp",
     "exp_batch",

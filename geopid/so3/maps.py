@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
@@ -60,11 +60,29 @@ def exp(x: Array) -> Array:
     )
 
 
-def angle(r: Array) -> float:
-    """Rotation angle of ``r`` in [0, pi] (rad), accurate near 0 and near pi."""
-    s = vee(r)
-    c = 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)
-    return math.atan2(math.sqrt(float(s @ s)), float(c))
+def angle(r: ArrayLike) -> float:
+    """Rotation angle of ``r`` (3, 3) in [0, pi] (rad), accurate near 0 and near pi.
+
+    ``atan2(|vee(r - r^T)| / 2, (tr r - 1) / 2)``: the one attitude-error angle of the
+    project (the angle of ``Q = R_d^T R``, paper (3)). :func:`angle_entries` is the same
+    on plain floats (bit for bit); :func:`angle_batch` the same arithmetic over leading
+    axes (equal to within one ulp: numpy's vectorised ``arctan2`` and libm's ``atan2``
+    may round the last bit differently).
+    """
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(r, dtype=float).tolist()
+    return angle_entries(m00, m01, m02, m10, m11, m12, m20, m21, m22)
+
+
+def angle_entries(
+    m00: float, m01: float, m02: float, m10: float, m11: float, m12: float, m20: float, m21: float, m22: float
+) -> float:
+    """:func:`angle` of the matrix with these (float) entries (the hot-path form, no array)."""
+    s0 = 0.5 * (m21 - m12)
+    s1 = 0.5 * (m02 - m20)
+    s2 = 0.5 * (m10 - m01)
+    # The cosine is clipped to [-1, 1] as in angle_batch (rounding can push it just past 1).
+    c = max(-1.0, min(1.0, 0.5 * (m00 + m11 + m22 - 1.0)))
+    return math.atan2(math.sqrt(s0 * s0 + s1 * s1 + s2 * s2), c)
 
 
 def log_entries(
@@ -161,6 +179,21 @@ def vee_batch(m: Array) -> Array:
         (m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]),
         axis=-1,
     )
+
+
+def angle_batch(r: ArrayLike) -> Array:
+    """Rotation angles (...,) in [0, pi] (rad) of rotations (..., 3, 3): :func:`angle` over the leading axes.
+
+    The operations of :func:`angle` in the same order, elementwise (no reductions, so the
+    result does not depend on the array's shape or layout); each entry equals
+    ``angle(r[i])`` to within one ulp (``np.arctan2`` against ``math.atan2``).
+    """
+    r = np.asarray(r, dtype=float)
+    c = np.clip(0.5 * (r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2] - 1.0), -1.0, 1.0)
+    s0 = 0.5 * (r[..., 2, 1] - r[..., 1, 2])
+    s1 = 0.5 * (r[..., 0, 2] - r[..., 2, 0])
+    s2 = 0.5 * (r[..., 1, 0] - r[..., 0, 1])
+    return np.arctan2(np.sqrt(s0 * s0 + s1 * s1 + s2 * s2), c)
 
 
 def exp_batch(x: Array) -> Array:

@@ -35,12 +35,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from geopid import so3
+
+if TYPE_CHECKING:
+    import rerun as rr
 
 Array = NDArray[np.float64]
 
@@ -354,6 +357,30 @@ class BinDecimator:
 # --- batch -> archetypes ------------------------------------------------------------------
 
 
+class AirframeGeometry(Protocol):
+    """What the drawing needs of an airframe; ``mixer.airframe.Airframe`` has it (n rotors, PX4 order)."""
+
+    @property
+    def positions(self) -> Array:
+        """(n, 3) rotor positions, body FRD (m)."""
+        ...
+
+    @property
+    def axes(self) -> Array:
+        """(n, 3) unit thrust axes, body FRD."""
+        ...
+
+    @property
+    def km(self) -> Array:
+        """(n,) PX4 moment coefficients; ``km > 0``: the rotor spins counter-clockwise."""
+        ...
+
+    @property
+    def weight(self) -> float:
+        """Vehicle weight ``m g`` (N)."""
+        ...
+
+
 def _stack(values: Sequence[Array]) -> Array:
     return np.stack(values, axis=0) if values else np.zeros((0, 3))
 
@@ -407,7 +434,7 @@ class FlightLayout:
         self.rows: dict[str, int] = {}
 
     @classmethod
-    def from_airframe(cls, airframe: Any, **kwargs: Any) -> FlightLayout:
+    def from_airframe(cls, airframe: AirframeGeometry, **kwargs: Any) -> FlightLayout:
         """Build from a ``mixer.Airframe`` (positions, axes, spin from ``km``, weight)."""
         return cls(airframe.positions, airframe.axes, [k > 0 for k in airframe.km], airframe.weight, **kwargs)
 
@@ -416,7 +443,7 @@ class FlightLayout:
     def _count(self, entity: str, rows: int) -> None:
         self.rows[entity] = self.rows.get(entity, 0) + rows
 
-    def log_static_world(self, rec: Any, role: str) -> None:
+    def log_static_world(self, rec: rr.RecordingStream, role: str) -> None:
         """World frame convention, ground grid, plot styles, event entity (idempotent)."""
         import rerun as rr
 
@@ -435,7 +462,7 @@ class FlightLayout:
             names, colors = motor_series(self.n, kind)
             rec.log(entity, rr.SeriesLines(names=list(names), colors=list(colors)), static=True)
 
-    def _log_body(self, rec: Any, frame_path: str, rotors_path: str, ghost: bool) -> None:
+    def _log_body(self, rec: rr.RecordingStream, frame_path: str, rotors_path: str, ghost: bool) -> None:
         import rerun as rr
 
         g = self._geometry
@@ -459,13 +486,13 @@ class FlightLayout:
             static=True,
         )
 
-    def log_static_vehicle(self, rec: Any) -> None:
+    def log_static_vehicle(self, rec: rr.RecordingStream) -> None:
         """Vehicle body drawing under ``world/vehicle`` (idempotent)."""
         if "vehicle" not in self._static_done:
             self._static_done.add("vehicle")
             self._log_body(rec, VEHICLE_FRAME, VEHICLE_ROTORS, ghost=False)
 
-    def log_static_desired(self, rec: Any) -> None:
+    def log_static_desired(self, rec: rr.RecordingStream) -> None:
         """Ghost body drawing under ``world/desired`` (idempotent)."""
         if "desired" not in self._static_done:
             self._static_done.add("desired")
@@ -473,7 +500,9 @@ class FlightLayout:
 
     # -- temporal ---------------------------------------------------------------------------
 
-    def _scalars(self, rec: Any, entity: str, t: Array, values: Array, index: Any | None = None) -> None:
+    def _scalars(
+        self, rec: rr.RecordingStream, entity: str, t: Array, values: Array, index: rr.TimeColumn | None = None
+    ) -> None:
         """One ``send_columns`` of Scalars; ``index`` is a prebuilt time column for ``t``
         (building one costs ~35 us, so a batch builds it once for all its series)."""
         import rerun as rr
@@ -483,7 +512,9 @@ class FlightLayout:
         rec.send_columns(entity, indexes=[index], columns=rr.Scalars.columns(scalars=values))
         self._count(entity, len(t))
 
-    def _path_segment(self, rec: Any, entity: str, t_last: float, points: Array, color: tuple[int, ...]) -> None:
+    def _path_segment(
+        self, rec: rr.RecordingStream, entity: str, t_last: float, points: Array, color: tuple[int, ...]
+    ) -> None:
         import rerun as rr
 
         points = points[np.all(np.isfinite(points), axis=1)]
@@ -499,7 +530,7 @@ class FlightLayout:
         rec.log(entity, rr.LineStrips3D([strip], colors=color, radii=rr.Radius.ui_points(1.5)))
         self._count(entity, 1)
 
-    def log_vehicle(self, rec: Any, batch: Sequence[VehicleSample]) -> int:
+    def log_vehicle(self, rec: rr.RecordingStream, batch: Sequence[VehicleSample]) -> int:
         """Log a batch of vehicle samples (time-ordered). Returns samples skipped for a wrong motor count."""
         import rerun as rr
 
@@ -511,10 +542,12 @@ class FlightLayout:
         pos = _stack([s.position for s in batch])
         self._scalars(rec, PLOT_BODY_RATE, t, _stack([s.omega for s in batch]), index)
         self._scalars(rec, PLOT_VELOCITY, t, _stack([s.velocity for s in batch]), index)
-        mot_idx = [i for i, s in enumerate(batch) if s.motors is not None and s.motors.shape[0] == self.n]
+        # (index, motors) of the samples with a motor vector of the airframe's length.
+        mot = [(i, s.motors) for i, s in enumerate(batch) if s.motors is not None and s.motors.shape[0] == self.n]
+        mot_idx = [i for i, _ in mot]
         bad = sum(1 for s in batch if s.motors is not None and s.motors.shape[0] != self.n)
-        if mot_idx:
-            motors = np.stack([batch[i].motors for i in mot_idx])  # type: ignore[misc]
+        if mot:
+            motors = np.stack([m for _, m in mot])
             self._scalars(rec, PLOT_MOTOR_ACTUAL, t[mot_idx], motors, index if len(mot_idx) == len(batch) else None)
 
         keep = self._pose_vehicle.select(t)
@@ -531,9 +564,9 @@ class FlightLayout:
                 columns=rr.Transform3D.columns(translation=pos[keep], quaternion=so3.quat_wxyz_to_xyzw(q)),
             )
             self._count(VEHICLE, len(keep))
-            mk = [i for i in keep if batch[i].motors is not None and batch[i].motors.shape[0] == self.n]  # type: ignore[union-attr]
+            mk = [i for i in keep if batch[i].motors is not None and batch[i].motors.shape[0] == self.n]
             if mk:
-                m = np.clip(np.stack([batch[i].motors for i in mk]), 0.0, 1.0)  # type: ignore[misc]
+                m = np.clip(np.stack([batch[i].motors for i in mk]), 0.0, 1.0)
                 vectors = (m[:, :, None] * self.motor_arrow_m) * self.axes[None, :, :]
                 origins = np.broadcast_to(self.positions, vectors.shape)
                 rec.send_columns(
@@ -547,7 +580,7 @@ class FlightLayout:
             self._path_segment(rec, PATH_FLOWN, float(tk[-1]), pos[keep], C_FLOWN)
         return bad
 
-    def log_control(self, rec: Any, batch: Sequence[ControlSample]) -> int:
+    def log_control(self, rec: rr.RecordingStream, batch: Sequence[ControlSample]) -> int:
         """Log a batch of control samples (time-ordered). Returns samples with a wrong motor count."""
         import rerun as rr
 
@@ -561,17 +594,23 @@ class FlightLayout:
         self._scalars(rec, PLOT_OMEGA_ERR, t, np.fromiter((s.omega_err_norm for s in batch), dtype=float, count=k), ix)
         self._scalars(rec, PLOT_POS_ERR, t, np.fromiter((s.pos_err_m for s in batch), dtype=float, count=k), ix)
         self._scalars(rec, PLOT_TAU, t, _stack([s.tau for s in batch]), ix)
-        self._scalars(rec, PLOT_TAU_NORM, t, np.fromiter((s.tau_norm for s in batch), dtype=float, count=k), ix)  # type: ignore[misc]
+        self._scalars(rec, PLOT_TAU_NORM, t, np.fromiter((s.tau_norm for s in batch), dtype=float, count=k), ix)
         thrust = np.fromiter((s.thrust_N for s in batch), dtype=float, count=k)
         self._scalars(rec, PLOT_THRUST, t, thrust, ix)
         self._scalars(rec, PLOT_SATURATED, t, np.fromiter((s.saturated for s in batch), dtype=float, count=k), ix)
-        fi = [i for i, s in enumerate(batch) if s.F_I is not None]
-        if fi:
-            self._scalars(rec, PLOT_F_I, t[fi], np.stack([batch[i].F_I for i in fi]), ix if len(fi) == k else None)  # type: ignore[misc]
-        mc = [i for i, s in enumerate(batch) if s.motor_commands is not None and s.motor_commands.shape[0] == self.n]
+        f_i = [(i, s.F_I) for i, s in enumerate(batch) if s.F_I is not None]
+        if f_i:
+            fi = [i for i, _ in f_i]
+            self._scalars(rec, PLOT_F_I, t[fi], np.stack([v for _, v in f_i]), ix if len(fi) == k else None)
+        cmd = [
+            (i, s.motor_commands)
+            for i, s in enumerate(batch)
+            if s.motor_commands is not None and s.motor_commands.shape[0] == self.n
+        ]
         bad = sum(1 for s in batch if s.motor_commands is not None and s.motor_commands.shape[0] != self.n)
-        if mc:
-            cmds = np.stack([batch[i].motor_commands for i in mc])  # type: ignore[misc]
+        if cmd:
+            mc = [i for i, _ in cmd]
+            cmds = np.stack([u for _, u in cmd])
             self._scalars(rec, PLOT_MOTOR_CMD, t[mc], cmds, ix if len(mc) == k else None)
 
         keep = self._pose_control.select(t)
@@ -604,7 +643,7 @@ class FlightLayout:
             self._path_segment(rec, PATH_DESIRED, float(tk[-1]), pos_d, C_DESIRED)
         return bad
 
-    def log_events(self, rec: Any, batch: Sequence[Event], role: str) -> None:
+    def log_events(self, rec: rr.RecordingStream, batch: Sequence[Event], role: str) -> None:
         """Log events as TextLog rows under ``events/<role>``."""
         import rerun as rr
 

@@ -30,11 +30,15 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 from geopid.view import entities as E
-from geopid.view.entities import SAMPLE_TYPES, ControlSample, Event, Sample, VehicleSample
+from geopid.view.entities import SAMPLE_TYPES, AirframeGeometry, ControlSample, Event, Sample, VehicleSample
 from geopid.view.sinks import OpenedSinks, SinkSpec, open_sinks, parse_sink_spec
+
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
 
 Role = Literal["companion", "vehicle"]
 ROLES: tuple[str, ...] = ("companion", "vehicle")
@@ -95,7 +99,8 @@ class FlightRecorder:
         recording_id: shared by the processes of one flight; None takes
             ``$FLIGHTVIEW_RECORDING_ID`` or makes a new one.
         app_id: rerun application id (same in every process of a flight).
-        airframe: ``mixer.Airframe`` for the body drawing; None = default quad-X.
+        airframe: ``mixer.Airframe`` (or anything with its rotor geometry and weight,
+            :class:`~geopid.view.entities.AirframeGeometry`) for the body drawing; None = default quad-X.
         role: ``"vehicle"`` (ground truth) or ``"companion"`` (references, errors);
             names the event log and fills ``{role}`` in save paths.
         queue_size: bound of the sample queue (samples).
@@ -120,14 +125,14 @@ class FlightRecorder:
         sink: SinkSpec | str = "auto",
         recording_id: str | None = None,
         app_id: str = "geopid",
-        airframe: Any | None = None,
+        airframe: AirframeGeometry | None = None,
         role: Role = "companion",
         *,
         queue_size: int = 100_000,
         batch_period_s: float = 0.1,
         pose_rate_hz: float = 30.0,
         ground_extent_m: float = 5.0,
-        blueprint: Any | None = None,
+        blueprint: rrb.BlueprintLike | None = None,
         announce: Callable[[str], None] | None = _stderr,
     ) -> None:
         if role not in ROLES:
@@ -166,7 +171,7 @@ class FlightRecorder:
         self._closed = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._rec: Any = None
+        self._rec: rr.RecordingStream | None = None
 
         if airframe is None:
             # Lazy: only the default needs mixer (one copy of the airframe, ARCHITECTURE.md section 1);
@@ -188,29 +193,35 @@ class FlightRecorder:
 
         from geopid.view.blueprint import make_blueprint
 
-        self._rec = rr.RecordingStream(app_id, recording_id=recording_id)
+        rec = self._rec = rr.RecordingStream(app_id, recording_id=recording_id)
         self.sinks = open_sinks(
-            self._rec,
+            rec,
             spec,
             role=role,
             recording_id=recording_id,
             default_blueprint=blueprint if blueprint is not None else make_blueprint(),
         )
         try:
-            self._rec.send_recording_name(f"{app_id} {recording_id}")
-            self._layout.log_static_world(self._rec, role)
+            rec.send_recording_name(f"{app_id} {recording_id}")
+            self._layout.log_static_world(rec, role)
             if role == "vehicle":
-                self._layout.log_static_vehicle(self._rec)
+                self._layout.log_static_vehicle(rec)
         except BaseException:
-            self._rec.disconnect()
+            rec.disconnect()
             self.sinks.close()  # no orphaned web-viewer process
             raise
         self._enabled = True
-        self._thread = threading.Thread(target=self._run, name=f"flightview-{role}", daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(rec,), name=f"flightview-{role}", daemon=True)
         self._thread.start()
         # If the caller forgets close(), still finish the file at exit (weakref: do not keep us alive).
         ref = weakref.ref(self)
-        self._atexit = lambda: (r := ref()) is not None and r.close()
+
+        def close_at_exit() -> None:
+            recorder = ref()
+            if recorder is not None:
+                recorder.close()
+
+        self._atexit = close_at_exit
         atexit.register(self._atexit)
         if announce is not None:
             announce(self.describe())
@@ -256,14 +267,14 @@ class FlightRecorder:
             batch, self._queue = self._queue, deque()
         return batch
 
-    def _run(self) -> None:
+    def _run(self, rec: rr.RecordingStream) -> None:
         while True:
             stopping = self._stop.wait(self._period)
             batch = self._take()
             if batch:
                 t0, c0 = time.perf_counter(), time.thread_time()
                 try:
-                    self._handle_batch(batch)
+                    self._handle_batch(rec, batch)
                 except Exception as err:  # keep recording; the flight must not die for its view
                     self._errors += 1
                     self._last_error = f"{type(err).__name__}: {err}"
@@ -276,7 +287,7 @@ class FlightRecorder:
             if stopping and not self._queue:
                 return
 
-    def _handle_batch(self, batch: deque[Sample]) -> None:
+    def _handle_batch(self, rec: rr.RecordingStream, batch: deque[Sample]) -> None:
         vehicle: list[VehicleSample] = []
         control: list[ControlSample] = []
         events: list[Event] = []
@@ -285,9 +296,8 @@ class FlightRecorder:
                 vehicle.append(s)
             elif type(s) is ControlSample:
                 control.append(s)
-            else:
-                events.append(s)  # type: ignore[arg-type]
-        rec = self._rec
+            elif type(s) is Event:  # record() admits only the three sample types
+                events.append(s)
         bad = self._layout.log_vehicle(rec, vehicle) + self._layout.log_control(rec, control)
         if bad:
             if self._invalid == 0:
@@ -332,13 +342,14 @@ class FlightRecorder:
 
     def flush(self, timeout_s: float = 10.0) -> None:
         """Wait until everything queued so far has been handed to the sinks."""
-        if not self._enabled:
+        rec = self._rec
+        if not self._enabled or rec is None:  # enabled: the stream exists
             return
         deadline = time.monotonic() + timeout_s
         target = self._recorded
         while self._logged + self._dropped < target and time.monotonic() < deadline:
             time.sleep(min(self._period / 4, 0.01))
-        self._rec.flush(timeout_sec=max(0.0, deadline - time.monotonic()))
+        rec.flush(timeout_sec=max(0.0, deadline - time.monotonic()))
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Log what is queued, flush, and close every sink (finishes the .rrd). Idempotent."""
@@ -346,7 +357,8 @@ class FlightRecorder:
             return
         self._closed = True
         was_enabled, self._enabled = self._enabled, False
-        if not was_enabled:
+        rec = self._rec
+        if not was_enabled or rec is None:  # enabled: the stream exists
             return
         atexit.unregister(self._atexit)
         self._stop.set()
@@ -355,10 +367,10 @@ class FlightRecorder:
             if self._thread.is_alive():
                 _stderr(f"flightview: logging thread did not finish within {timeout_s} s; closing anyway")
         try:
-            self._rec.flush(timeout_sec=timeout_s)
+            rec.flush(timeout_sec=timeout_s)
         except Exception as err:  # a gone viewer must not turn shutdown into a crash
             _stderr(f"flightview: flush failed: {err}")
-        self._rec.disconnect()  # writes the .rrd footer, stops the gRPC server
+        rec.disconnect()  # writes the .rrd footer, stops the gRPC server
         self.sinks.close()
         if self._announce is not None:
             st = self.stats()

@@ -19,10 +19,10 @@ import argparse
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from geopid.view.entities import TIMELINE
 from geopid.view.sinks import find_rerun_executable, pick_free_port
@@ -70,7 +70,15 @@ class ScreenshotResult:
         return [f"{v.name}: {p}" for v in self.views for p in v.problems]
 
 
-def _wait(fn: Any, what: str, timeout_s: float, poll_s: float = 0.2) -> Any:
+T = TypeVar("T")
+
+
+def _wait(fn: Callable[[], T | None], what: str, timeout_s: float, poll_s: float = 0.2) -> T:
+    """Poll ``fn`` every ``poll_s`` (s) until it returns something truthy; that value.
+
+    Raises:
+        TimeoutError: nothing truthy within ``timeout_s`` (s); names the last error ``fn`` raised.
+    """
     deadline = time.monotonic() + timeout_s
     last: BaseException | None = None
     while time.monotonic() < deadline:
@@ -170,7 +178,7 @@ class HeadlessViewer:
             (store id, first time (s), last time (s)).
         """
 
-        def ready() -> Any:
+        def ready() -> tuple[str, float, float] | None:
             st = self.client.get_state()
             if st.loading:
                 return None
@@ -185,7 +193,7 @@ class HeadlessViewer:
             return None
 
         try:
-            return _wait(ready, f"a recording with a {TIMELINE!r} timeline", self.timeout_s)  # type: ignore[no-any-return]
+            return _wait(ready, f"a recording with a {TIMELINE!r} timeline", self.timeout_s)
         except TimeoutError as err:
             logs = "\n".join(f"{e.level} {e.target}: {e.message}" for e in self.client.get_logs())
             raise TimeoutError(f"{err}\nviewer log:\n{logs}") from None

@@ -1,7 +1,7 @@
 """Where a flight recording goes: the CLI sink spec, its parser, and opening it.
 
 A *sink spec* is a short text that a user types after ``--rerun`` (or passes
-to :class:`flightview.FlightRecorder`). Forms, combinable with ``+``::
+to :class:`geopid.view.FlightRecorder`). Forms, combinable with ``+``::
 
     off                       record nothing (record() is a no-op)
     spawn[:PORT]              start (or reuse) the native viewer on PORT (9876)
@@ -39,8 +39,13 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import quote
+
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
+    from rerun.sinks import LogSinkLike
 
 DEFAULT_SPAWN_PORT = 9876
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -348,6 +353,7 @@ class OpenedSinks:
 
     @property
     def is_off(self) -> bool:
+        """The spec was ``off``: nothing is recorded."""
         return self.spec.is_off
 
     def describe(self) -> str:
@@ -443,12 +449,12 @@ def _stop_process(proc: subprocess.Popen[bytes], group: bool) -> None:
 
 
 def open_sinks(
-    rec: Any,
+    rec: rr.RecordingStream,
     spec: SinkSpec,
     *,
     role: str,
     recording_id: str,
-    default_blueprint: Any | None = None,
+    default_blueprint: rrb.BlueprintLike | None = None,
     rerun_exe: str | None = None,
 ) -> OpenedSinks:
     """Attach the sinks of a (resolved or ``auto``) spec to a ``rr.RecordingStream``.
@@ -472,7 +478,7 @@ def open_sinks(
     opened = OpenedSinks(spec=spec)
     if spec.is_off:
         return opened
-    sinks: list[Any] = []
+    sinks: list[LogSinkLike] = []
 
     if spec.spawn_port is not None:
         if exe is None:

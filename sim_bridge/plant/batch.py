@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,6 +26,7 @@ from mixer.airframe import Airframe
 from mixer.thrust_curve import command_to_thrust
 from sim_bridge.plant.disturbance import DisturbanceLike, SinusoidDisturbance
 from sim_bridge.plant.quadrotor import Quadrotor, check_step, lag_factors
+from sim_bridge.plant.rotation import Mat9
 from sim_bridge.plant.state import VehicleState
 
 Array = NDArray[np.float64]
@@ -211,11 +212,17 @@ class BatchQuadrotor:
         yaws = np.broadcast_to(np.asarray(yaw, dtype=float), (self.n,))
         r = np.stack([matrix_from_euler_zyx(0.0, 0.0, float(y)) for y in yaws])
         if motors is None:
-            hover = command_to_thrust(self._single.hover_commands(), self._fac)
+            hover = np.asarray(command_to_thrust(self._single.hover_commands(), self._fac))
             motors = np.where((pos[:, 2] < 0.0)[:, None], hover[None, :], 0.0)
         zeros = np.zeros((self.n, 3))
+        # BatchState copies and checks what it is given (shapes, finiteness).
         return BatchState(
-            t, pos, zeros if velocities is None else velocities, r, zeros if omegas is None else omegas, motors
+            t,
+            pos,
+            zeros if velocities is None else cast(Array, velocities),
+            r,
+            zeros if omegas is None else cast(Array, omegas),
+            cast(Array, motors),
         )
 
     # ------------------------------------------------------------------ steps
@@ -305,12 +312,19 @@ class BatchQuadrotor:
         torque = torque + self._disturbance(states)
         R, p, v, w = states.R, states.position, states.velocity, states.omega
         # Component views; contiguous when the state came from this plant (see _pack).
-        r = tuple(R[:, i, k] for i in range(3) for k in range(3))
+        r: Mat9 = (
+            R[:, 0, 0],
+            R[:, 0, 1],
+            R[:, 0, 2],
+            R[:, 1, 0],
+            R[:, 1, 1],
+            R[:, 1, 2],
+            R[:, 2, 0],
+            R[:, 2, 1],
+            R[:, 2, 2],
+        )
         r1, w1 = self.rotation.step_components(
-            r,
-            (w[:, 0], w[:, 1], w[:, 2]),
-            (torque[:, 0], torque[:, 1], torque[:, 2]),
-            h,  # type: ignore[arg-type]
+            r, (w[:, 0], w[:, 1], w[:, 2]), (torque[:, 0], torque[:, 1], torque[:, 2]), h
         )
 
         # Translation, semi-implicit Euler with R_k (quadrotor.py, step 5).

@@ -9,7 +9,7 @@ One step ``k -> k+1`` of length ``h`` (s), a pure function of
 1. Commands ``u`` (n,) are clipped to [0, 1] (an ESC cannot do more or less;
    NaN/inf raise instead) and mapped to the commanded normalized thrust by
    PX4's thrust model ``t_c = (1 - fac) u + fac u^2`` (``THR_MDL_FAC``,
-   CONTRACTS.md; same expression as ``mixer.thrust_curve.command_to_thrust``,
+   docs/ARCHITECTURE.md section 2; same expression as ``mixer.thrust_curve.command_to_thrust``,
    inlined here because a numpy call costs more than the whole step).
 2. Motor lag, first order with time constant ``T`` (s), exact for a command
    held over the step:
@@ -49,7 +49,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from operator import mul
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -239,7 +239,8 @@ class Quadrotor:
                 motors = command_to_thrust(self.hover_commands(), self._fac)
             else:
                 motors = np.zeros(self.n_rotors)
-        state = VehicleState(t, pos, velocity, R, omega, motors)
+        # VehicleState copies and checks what it is given (shapes, finiteness, R a rotation).
+        state = VehicleState(t, pos, cast(Array, velocity), cast(Array, R), cast(Array, omega), cast(Array, motors))
         if state.n_rotors != self.n_rotors:
             raise ValueError(f"motors: expected {self.n_rotors} values, got {state.n_rotors}")
         return state
@@ -294,7 +295,8 @@ class Quadrotor:
         if isinstance(torque, np.ndarray) and torque.shape != (3,):
             raise ValueError(f"torque: expected shape (3,) (N m), got {torque.shape}")
         try:
-            tq0, tq1, tq2 = (float(x) for x in torque)  # type: ignore[union-attr]
+            tq: Any = torque  # any 3 numbers: checked here, not by the type
+            tq0, tq1, tq2 = (float(x) for x in tq)
         except (TypeError, ValueError):
             raise ValueError(f"torque: expected 3 numbers (N m), got {torque!r}") from None
         if not (f - f == 0.0 and tq0 - tq0 == 0.0 and tq1 - tq1 == 0.0 and tq2 - tq2 == 0.0):
@@ -314,7 +316,8 @@ class Quadrotor:
             raw = commands.tolist()
         else:
             try:
-                raw = [float(x) for x in commands]  # type: ignore[union-attr]
+                given: Any = commands  # any n numbers: checked here, not by the type
+                raw = [float(x) for x in given]
             except (TypeError, ValueError):
                 raise ValueError(f"commands: expected {n} numbers, got {commands!r}") from None
             if len(raw) != n:

@@ -53,7 +53,7 @@ alike, so the single and batch plants agree to round-off.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -77,6 +77,18 @@ _NEWTON_MAX_ITER = 30
 Mat9 = tuple[Any, Any, Any, Any, Any, Any, Any, Any, Any]
 # A fixed linear map x -> M x on 3 components (floats or arrays).
 MatVec = Callable[[Any, Any, Any], tuple[Any, Any, Any]]
+
+
+def _mat9(entries: Iterable[Any]) -> Mat9:
+    """Nine row-major entries (a 3x3 matrix's ``ravel()``) as a :data:`Mat9`."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = entries
+    return m00, m01, m02, m10, m11, m12, m20, m21, m22
+
+
+def _vec3(entries: Iterable[float]) -> tuple[float, float, float]:
+    """Three entries as a 3-tuple."""
+    x, y, z = entries
+    return x, y, z
 
 
 # ---------------------------------------------------------------------------
@@ -275,13 +287,13 @@ class RotationIntegrator:
         self.inertia.setflags(write=False)
         j_inv = np.linalg.inv(j)
         # Row-major float tuples: the hot path multiplies Python floats only.
-        self._j: Mat9 = tuple(float(x) for x in j.ravel())  # type: ignore[assignment]
+        self._j: Mat9 = _mat9(float(x) for x in j.ravel())
         if np.count_nonzero(j - np.diag(np.diag(j))) == 0:
-            self._jv = _diag_vec(tuple(float(x) for x in np.diag(j)))  # type: ignore[arg-type]
-            self._j_inv_v = _diag_vec(tuple(1.0 / float(x) for x in np.diag(j)))  # type: ignore[arg-type]
+            self._jv = _diag_vec(_vec3(float(x) for x in np.diag(j)))
+            self._j_inv_v = _diag_vec(_vec3(1.0 / float(x) for x in np.diag(j)))
         else:
             self._jv = _full_vec(self._j)
-            self._j_inv_v = _full_vec(tuple(float(x) for x in j_inv.ravel()))  # type: ignore[arg-type]
+            self._j_inv_v = _full_vec(_mat9(float(x) for x in j_inv.ravel()))
 
     def step(self, R: ArrayLike, omega: ArrayLike, torque: ArrayLike, h: float) -> tuple[Array, Array]:
         """One step from ``(R_k, Omega_k)`` with body torque ``tau_k`` held over ``h``.
@@ -336,7 +348,7 @@ class RotationIntegrator:
         w = _check_array(omega, (n, 3), "omega")
         tau = _check_array(torque, (n, 3), "torque")
         r1, w1 = self.step_components(
-            tuple(r[:, i, k] for i in range(3) for k in range(3)),  # type: ignore[arg-type]
+            _mat9(r[:, i, k] for i in range(3) for k in range(3)),
             (w[:, 0], w[:, 1], w[:, 2]),
             (tau[:, 0], tau[:, 1], tau[:, 2]),
             hf,

@@ -17,7 +17,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
+from geopid.mavlink import px4_modes
+
 m = mavutil.mavlink
+HOLD = px4_modes.encode_custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LOITER)
 COMPANION = [str(Path(sys.executable).parent / "companion")]
 
 
@@ -98,9 +101,7 @@ class RefusingAutopilot(threading.Thread):
         while not self.stop.is_set():
             now = time.monotonic()
             if now - last_hb > 0.5:
-                self.conn.mav.heartbeat_send(
-                    m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, (4 << 16) | (3 << 24), m.MAV_STATE_STANDBY
-                )
+                self.conn.mav.heartbeat_send(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, HOLD, m.MAV_STATE_STANDBY)
                 last_hb = now
             self.conn.mav.odometry_send(
                 int((now - t0) * 1e6),

@@ -15,9 +15,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from companion.link import LinkError, MavLink, px4_mode_name
+from geopid.mavlink import px4_modes
 from geopid.so3 import matrix_from_euler_zyx, quat_from_matrix
 
 m = mavutil.mavlink
+OFFBOARD = px4_modes.encode_custom_mode(px4_modes.MAIN_OFFBOARD)
 
 
 def _free_udp_port() -> int:
@@ -29,7 +31,13 @@ def _free_udp_port() -> int:
 class FakeAutopilot:
     """Sends PX4-like HEARTBEATs to the companion's port, records what comes back, ACKs commands."""
 
-    def __init__(self, port: int, sysid: int = 3, custom_mode: int = 6 << 16, base_mode: int = 1 | 128) -> None:
+    def __init__(
+        self,
+        port: int,
+        sysid: int = 3,
+        custom_mode: int = OFFBOARD,
+        base_mode: int = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_SAFETY_ARMED,
+    ) -> None:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=1)
         self.sysid = sysid
         self.custom_mode = custom_mode
@@ -109,15 +117,18 @@ def test_identity_and_heartbeat(pair) -> None:
     assert v is not None and v.sysid == 3 and v.compid == 1 and v.armed and v.is_offboard
     assert v.mode_name == "OFFBOARD"
     hb = fake.wait_for("HEARTBEAT")
-    # CONTRACTS: our sysid is the vehicle's, compid 191, onboard controller, no autopilot
+    # docs/ARCHITECTURE.md section 4: our sysid is the vehicle's, compid 191, onboard controller, no autopilot
     assert hb.get_srcSystem() == 3 and hb.get_srcComponent() == 191
     assert hb.type == m.MAV_TYPE_ONBOARD_CONTROLLER and hb.autopilot == m.MAV_AUTOPILOT_INVALID
 
 
 def test_px4_mode_names() -> None:
-    assert px4_mode_name(6 << 16) == "OFFBOARD"
-    assert px4_mode_name((4 << 16) | (6 << 24)) == "AUTO.LAND"
-    assert px4_mode_name((4 << 16) | (3 << 24)) == "AUTO.LOITER"
+    # px4_custom_mode.h: custom_mode = main << 16 | sub << 24 (the numbers written out once, here)
+    assert px4_modes.encode_custom_mode(6) == 6 << 16 and px4_modes.decode_custom_mode((4 << 16) | (6 << 24)) == (4, 6)
+    assert px4_mode_name(OFFBOARD) == "OFFBOARD"
+    assert px4_mode_name(px4_modes.encode_custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LAND)) == "AUTO.LAND"
+    assert px4_mode_name(px4_modes.encode_custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LOITER)) == "AUTO.LOITER"
+    assert px4_mode_name(px4_modes.encode_custom_mode(9)) == "MODE9"
 
 
 def test_odometry_frames(pair) -> None:
@@ -209,13 +220,14 @@ def test_attitude_plus_position_fallback(pair) -> None:
 
 def test_commands_acks_and_statustext(pair) -> None:
     link, fake = pair
-    link.request_message_interval(331, 10000)
+    link.request_message_interval(m.MAVLINK_MSG_ID_ODOMETRY, 10000)
     msg = fake.wait_for("COMMAND_LONG")
-    assert msg.command == 511 and msg.param1 == 331 and msg.param2 == 10000
+    assert msg.command == m.MAV_CMD_SET_MESSAGE_INTERVAL and msg.param1 == m.MAVLINK_MSG_ID_ODOMETRY
+    assert msg.param2 == 10000
     assert msg.target_system == 3 and msg.target_component == 1
     _pump_until(link, lambda: any(e.kind == "ack" for e in link.events))
     ev = [e for e in link.drain_events() if e.kind == "ack"][0]
-    assert ev.accepted and ev.command == 511 and "ACCEPTED" in ev.describe()
+    assert ev.accepted and ev.command == m.MAV_CMD_SET_MESSAGE_INTERVAL and "ACCEPTED" in ev.describe()
     fake.send("statustext", m.MAV_SEVERITY_CRITICAL, b"Arming denied: test")
     _pump_until(link, lambda: any(e.kind == "text" for e in link.events))
     t = [e for e in link.drain_events() if e.kind == "text"][0]
@@ -248,3 +260,37 @@ def test_busy_port_and_no_vehicle() -> None:
         first.close()
     with pytest.raises(LinkError, match="udpin://HOST:PORT"):
         MavLink("udpin://localhost")
+
+
+def test_dispatch_table_and_fast_decoders() -> None:
+    from companion.link.dispatch import FAST_RX, ROUTES
+    from geopid.mavlink.wire import AVAILABLE
+
+    ids = [r.cls.id for r in ROUTES]
+    assert len(ids) == len(set(ids))  # one row per message
+    assert [r.cls.id for r in ROUTES if r.any_source] == [m.MAVLINK_MSG_ID_HEARTBEAT]
+    if AVAILABLE:
+        assert set(FAST_RX) == {r.cls.id for r in ROUTES if r.fast}
+        assert m.MAVLINK_MSG_ID_ODOMETRY in FAST_RX and m.MAVLINK_MSG_ID_STATUSTEXT not in FAST_RX
+
+
+def test_each_datagram_is_parsed_on_its_own() -> None:
+    """A truncated frame at the end of one datagram never swallows the start of the next one."""
+    from pymavlink.dialects.v20 import common as M
+
+    from companion.link.dispatch import FAST_RX, FrameDecoder
+    from companion.link.rejections import Rejections
+
+    rej = Rejections("test", lambda: None)
+    dec = FrameDecoder(True, FAST_RX, rej)
+    mav = M.MAVLink(None, srcSystem=3, srcComponent=1)
+    text = bytes(M.MAVLink_statustext_message(4, b"after the junk", 0, 0).pack(mav))  # the slow path
+    hb = bytes(M.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3).pack(mav))
+    assert dec.decode(hb + text[:9]) and rej.bad_packets == 1  # the heartbeat, then a remainder dropped
+    got = dec.decode(text)
+    assert [x.get_type() for x in got] == ["STATUSTEXT"] and got[0].text == "after the junk"
+    bad = bytearray(text)
+    bad[-1] ^= 0xFF
+    assert dec.decode(bytes(bad)) == [] and rej.bad_packets == 2  # a bad CRC: counted, nothing dispatched
+    stream = FrameDecoder(False, FAST_RX, rej)  # TCP/serial: a frame may span reads
+    assert stream.decode(text[:9]) == [] and [x.get_type() for x in stream.decode(text[9:])] == ["STATUSTEXT"]

@@ -32,22 +32,28 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from pymavlink.dialects.v20 import common as m
+
 from companion import console
 from companion.daemon import ControlServer, ctl
-from companion.flight import TEXT_BURST, Flight
+from companion.flight import Flight
 from companion.link import (
     MAX_HEARTBEAT_PEERS,
     STATUSTEXT_MAX_PENDING,
+    TEXT_BURST,
     LinkEvent,
     MavLink,
     sanitize_text,
 )
-from companion.link import mavlink as m
 from companion.outputs import OutputMode
 from companion.safety import SafetyConfig, SafetyMonitor, Verdict
 from companion.sequencer import SequencerConfig
 from companion.session import SessionError, setup_streams
 from geopid.lab.link_faults import wait_until
+from geopid.mavlink import px4_modes
+
+OFFBOARD = px4_modes.encode_custom_mode(px4_modes.MAIN_OFFBOARD)
+SET_MESSAGE_INTERVAL = m.MAV_CMD_SET_MESSAGE_INTERVAL
 
 NAN21 = [math.nan] * 21
 
@@ -133,7 +139,7 @@ class Double:
             if self.heartbeats and now >= next_hb:
                 self.send(
                     m.MAVLink_heartbeat_message(
-                        m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, 6 << 16, m.MAV_STATE_STANDBY, 3
+                        m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 1, OFFBOARD, m.MAV_STATE_STANDBY, 3
                     )
                 )
                 next_hb = now + 0.2
@@ -148,7 +154,7 @@ class Double:
             for msg in _parse(data):
                 self.received.append(msg)
                 if msg.get_type() == "COMMAND_LONG":
-                    if msg.command == 511 and (self.never_ack or self.ignore_511 > 0):
+                    if msg.command == SET_MESSAGE_INTERVAL and (self.never_ack or self.ignore_511 > 0):
                         self.ignore_511 -= 1
                         continue
                     self.send(
@@ -251,8 +257,9 @@ def test_c7_stream_setup_outlasts_unanswered_requests(linked, lockstep: bool) ->
     link, double, _ = linked
     double.ignore_511 = 4  # the old set-up gave up after 3
     setup_streams(link, 100.0, lockstep=lockstep)
-    assert double.count("COMMAND_LONG", command=511, param1=331) >= 5
-    assert double.count("COMMAND_LONG", command=511, param1=1) >= 1  # and went on to the next stream
+    odometry, sys_status = m.MAVLINK_MSG_ID_ODOMETRY, m.MAVLINK_MSG_ID_SYS_STATUS
+    assert double.count("COMMAND_LONG", command=SET_MESSAGE_INTERVAL, param1=odometry) >= 5
+    assert double.count("COMMAND_LONG", command=SET_MESSAGE_INTERVAL, param1=sys_status) >= 1  # and the next ones
 
 
 def test_c7_stream_arriving_counts_without_ack(linked) -> None:
@@ -319,7 +326,7 @@ def test_c14_pending_chunks_bounded(linked) -> None:
     deadline = time.monotonic() + 4.0
     while len(texts) < 30 and time.monotonic() < deadline:
         link.pump(timeout=0.02)
-        seen = max(seen, len(link._chunks))
+        seen = max(seen, len(link.rx.texts.pending))
         texts += [e.text for e in link.drain_events() if e.kind == "text"]
     assert seen <= STATUSTEXT_MAX_PENDING
     assert len(texts) == 30 and all(t.endswith("[incomplete]") for t in texts)
@@ -373,7 +380,7 @@ def test_c5_strangers_get_no_setpoints(linked) -> None:
     strangers = [Stranger(port) for _ in range(MAX_HEARTBEAT_PEERS + 3)]
     gcs_hb = bytes(m.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(m.MAVLink(None, 255, 190)))
     # a spoofer: the vehicle's own heartbeat (sysid 3, compid 1), from another address
-    spoof = bytes(m.MAVLink_heartbeat_message(2, 12, 1, 6 << 16, 3, 3).pack(m.MAVLink(None, 3, 1)))
+    spoof = bytes(m.MAVLink_heartbeat_message(2, 12, 1, OFFBOARD, 3, 3).pack(m.MAVLink(None, 3, 1)))
     for _ in range(5):
         for i, s in enumerate(strangers):
             s.send(spoof if i == 0 else gcs_hb)
@@ -381,7 +388,7 @@ def test_c5_strangers_get_no_setpoints(linked) -> None:
         time.sleep(0.05)
     for k in range(20):
         link.send_actuator_controls([0.5] * 4, 1000 * k)
-    link.command_long(400, (1.0,))
+    link.command_long(m.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
     for _ in range(3):
         link.send_heartbeat()
     assert _wait(lambda: double.count("SET_ACTUATOR_CONTROL_TARGET") == 20, 2.0)
@@ -390,7 +397,7 @@ def test_c5_strangers_get_no_setpoints(linked) -> None:
     for g in got:
         assert "SET_ACTUATOR_CONTROL_TARGET" not in g and "COMMAND_LONG" not in g, got
     assert sum(1 for g in got if "HEARTBEAT" in g) <= MAX_HEARTBEAT_PEERS, got
-    assert double.count("COMMAND_LONG", command=400) == 1 and double.count("HEARTBEAT") >= 3
+    assert double.count("COMMAND_LONG", command=m.MAV_CMD_COMPONENT_ARM_DISARM) == 1 and double.count("HEARTBEAT") >= 3
 
 
 # -- C9: state from another component, or with a jumping stamp, is rejected --------------------------
@@ -438,7 +445,7 @@ def test_c10_control_server_writes_every_answer_before_close(tmp_path: Path) -> 
 
 
 def test_c10_ctl_quit_gets_its_answer(tmp_path: Path) -> None:
-    from companion.pytest_plugin import _companion_command
+    from geopid.sitl.processes import companion_command as _companion_command
 
     for k in range(3):
         sock = tmp_path / f"d{k}.sock"
@@ -570,7 +577,7 @@ def test_c12_vehicle_switched_to_hold_ends_the_flight(sitl_vehicle, sitl_compani
 
     v = sitl_vehicle(scenario="hover")
     relay = relay_factory(v.instance)
-    hold = (4 << 16) | (3 << 24)  # AUTO.LOITER = Hold
+    hold = px4_modes.encode_custom_mode(px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LOITER)  # AUTO.LOITER = Hold
     with MavWatch(v.instance) as watch:
         run = sitl_companion(
             relay.url, "fly", "--mode", "attitude", "--scenario", "hover", "--duration", "20", "--stale-timeout", "1.0"
@@ -579,7 +586,9 @@ def test_c12_vehicle_switched_to_hold_ends_the_flight(sitl_vehicle, sitl_compani
         assert run.alive, run.stderr()[-2000:]
         time.sleep(0.5)
         t_switch = time.monotonic()
-        watch.command(176, 1.0, 4.0, 3.0)  # MAV_CMD_DO_SET_MODE custom, AUTO, LOITER
+        watch.command(
+            m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4_modes.MAIN_AUTO, px4_modes.SUB_AUTO_LOITER
+        )
         code = run.wait(60)
         _no_traceback(run)
         assert code == 1, (code, run.stderr()[-3000:])

@@ -6,16 +6,23 @@ import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20.common import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE
 
 from companion.control.reference import Hover, make_reference
 from companion.control_stack import ControlStack
 from companion.loop import LoopTimer
 from companion.metrics import MetricsCollector, steady_state_metrics
-from companion.outputs import AttitudeSetpoint, GeometricRateLaw, MotorSetpoint, OutputMode, ThrustMapping
+from companion.outputs import (
+    MODE_INFO,
+    AttitudeSetpoint,
+    GeometricRateLaw,
+    MotorSetpoint,
+    OutputMode,
+    ThrustMapping,
+    WrenchSetpoint,
+)
 from companion.safety import SafetyConfig, SafetyMonitor, Verdict
 from companion.sequencer import (
-    MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
     Phase,
     Sequencer,
     SequencerConfig,
@@ -140,6 +147,55 @@ def test_control_stack_modes_at_hover() -> None:
     rates = ControlStack(sc, af, OutputMode.RATES, 0.01).step(st, ref)
     assert rates.setpoint.type_mask == 128 and np.allclose(rates.setpoint.body_rates, 0.0, atol=1e-9)
     assert rates.torque is None
+
+
+def test_control_stack_wrench_mode_is_the_law_without_the_allocator() -> None:
+    sc = load_scenario("paper-helix")
+    af = scenario_airframe(sc)
+    ref = make_reference(sc.reference).sample(0.0)
+    R = exp(np.array((0.1, -0.2, 0.05))) @ matrix_from_euler_zyx(0, 0, ref.yaw)
+    st = make_state(0.0, ref.position + 0.3, ref.velocity, quat_from_matrix(R), (0.2, -0.1, 0.3), 0.0)
+    wrench = ControlStack(sc, af, OutputMode.WRENCH, 0.01)
+    motors = ControlStack(sc, af, OutputMode.MOTORS, 0.01)
+    assert wrench.allocator is None and wrench.thrust_map is None and wrench._fast
+    w, m = wrench.step(st, ref), motors.step(st, ref)
+    assert isinstance(w.setpoint, WrenchSetpoint)
+    assert w.setpoint.thrust == w.thrust_n == w.thrust_demand == m.thrust_demand
+    np.testing.assert_array_equal(w.setpoint.torque, w.torque_demand)
+    np.testing.assert_array_equal(w.torque, w.torque_demand)
+    np.testing.assert_array_equal(w.torque_demand, m.torque_demand)  # the same law, before the allocator
+    assert not w.actuator_saturated and w.saturated == w.position_saturated
+    assert isinstance(wrench.idle(None), WrenchSetpoint)
+
+
+def test_output_modes_on_the_link() -> None:
+    assert OutputMode.link_modes() == (OutputMode.MOTORS, OutputMode.ATTITUDE, OutputMode.RATES)
+    assert OutputMode.parse("Motors") is OutputMode.MOTORS
+    with pytest.raises(ValueError, match="in-process only"):
+        OutputMode.parse("wrench")
+    with pytest.raises(ValueError, match="allowed: motors, attitude, rates"):
+        OutputMode.parse("torque")
+    assert set(OutputMode) == set(MODE_INFO)
+
+
+def test_control_stack_law_from_the_registry() -> None:
+    from companion.control.attitude import EulerPID, GeometricPID
+    from geopid.scenario import ScenarioError
+
+    af = default_airframe()
+    sc = load_scenario("hover", ["control.attitude=geometric_pdd"])
+    with pytest.raises(ScenarioError, match=r"control\.attitude: 'geometric_pdd' .*did you mean 'geometric_pd'"):
+        ControlStack(sc, af, OutputMode.MOTORS, 0.01)
+    ControlStack(sc, af, OutputMode.ATTITUDE, 0.01)  # no law on the companion in the attitude modes
+    eu = ControlStack(load_scenario("hover", ["control.attitude=euler_pid"]), af, OutputMode.MOTORS, 0.01)
+    assert isinstance(eu.attitude, EulerPID) and not eu._fast
+    hover = load_scenario("hover")
+    law = GeometricPID(af, (1.0, 1.1, 1.2), 2.0, 1.5, 0.8)
+    assert ControlStack(hover, af, OutputMode.MOTORS, 0.01, attitude=law)._fast  # a registered class: fast path
+    with pytest.raises(ValueError, match="update"):
+        ControlStack(hover, af, OutputMode.MOTORS, 0.01, attitude=object())
+    with pytest.raises(ValueError, match="no attitude law"):
+        ControlStack(hover, af, OutputMode.RATES, 0.01, attitude=law)
 
 
 def test_control_stack_motors_respects_rotor_limits() -> None:

@@ -33,6 +33,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.daemon import ctl
+from geopid.mavlink import px4_modes
 from tests.sim_bridge.test_fuzz_vehicle import (  # the shared generator and port watcher
     BATCH,
     FUZZ_SETTINGS,
@@ -251,7 +252,8 @@ def test_fuzz_companion_lockstep_flight_spoofed(sitl_vehicle, sitl_companion) ->
         # The vehicle is left safe: disarmed or in its own failsafe, never NaN.
         def safe() -> bool:
             hb = vehicle_watch.snapshot().last_heartbeat
-            return hb is not None and (not hb[0] & 128 or (hb[1] >> 16) & 0xFF != 6)
+            armed = hb is not None and hb[0] & M.MAV_MODE_FLAG_SAFETY_ARMED
+            return hb is not None and (not armed or px4_modes.main_mode(hb[1]) != px4_modes.MAIN_OFFBOARD)
 
         assert _wait_for(safe, 15.0), vehicle_watch.snapshot().last_heartbeat
         w = vehicle_watch.snapshot()

@@ -517,7 +517,7 @@ def test_interface_and_factory_from_scenario() -> None:
     assert make_attitude_controller(sc_p.control, af).variant == "paper"
     pd = make_attitude_controller(sc.control, af, name="geometric_pd")
     assert pd.k_I == 0.0 and pd.name == "geometric_pd"
-    with pytest.raises(ValueError, match="unknown controller"):
+    with pytest.raises(ValueError, match="not a registered attitude law"):
         make_attitude_controller(sc.control, af, name="lqr")
     d = c.last
     assert d is None

@@ -1,8 +1,8 @@
-"""Reading flight-view recordings and screenshots back, for the flightview tests.
+"""Reading flight-view recordings and screenshots back, for the geopid.view tests.
 
 Shared by ``test_flightview.py`` (synthetic flights recorded in-process),
-``test_rerun_flight.py`` (a real two-process flight; ``test_demo.py`` imports these
-through it) and ``test_flightview_screenshot.py`` (the headless native viewer).
+``test_rerun_flight.py`` (a real two-process flight), ``tests/system/test_demo.py`` and
+``test_flightview_screenshot.py`` (the headless native viewer).
 Recordings are read with ``rerun.chunk.RrdReader``; times are the ``sim_time``
 timeline in seconds.
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import subprocess
+import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -104,6 +105,20 @@ def rrd_verify(*paths: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
         [RERUN, "rrd", "verify", *map(str, paths)], capture_output=True, text=True, timeout=120, env=env
     )
+
+
+def wait_for_text(path: Path, text: str, proc: subprocess.Popen[Any], timeout: float = 240.0) -> None:
+    """Wait until ``text`` appears in the file ``path`` (a child's stderr); fail if the child ends first.
+
+    ``timeout`` in seconds of wall time; the file is polled every 50 ms.
+    """
+    deadline = time.monotonic() + timeout
+    while text not in path.read_text(errors="replace"):
+        if proc.poll() is not None:
+            raise AssertionError(f"exited ({proc.returncode}) before {text!r}:\n{path.read_text()[-3000:]}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"no {text!r} within {timeout:g} s:\n{path.read_text()[-3000:]}")
+        time.sleep(0.05)
 
 
 def colour_mask(img: np.ndarray, rgb: tuple[int, ...], tol: int = 40) -> np.ndarray:

@@ -1,73 +1,50 @@
 """Helpers for the tests that start the vehicle (their own tests: ``tests/sim_bridge/test_vehicle_process.py``).
 
-* :func:`reserve_instance`: a PX4 SITL instance number whose three UDP ports
-  (14540+i for the client, 14580+i and 18570+i for the vehicle) are free on
-  127.0.0.1, held by a lock file so parallel test workers never share one.
+Built on the one launcher and allocator, :mod:`geopid.sitl`:
+
+* :func:`reserve_instance`: a PX4 SITL instance leased for the block
+  (:func:`geopid.sitl.instances.reserve`: every port it uses, the ones it shares
+  with instances 40 apart included, locked against every other process and
+  checked free on the machine).
 * :class:`SimBridge`: the ``sim-bridge`` command (``python -m sim_bridge`` when
-  the console script is missing) as a subprocess, started and stopped (SIGINT)
-  with its exit status and output kept.
+  the console script is missing) as a :class:`geopid.sitl.processes.VehicleProcess`,
+  started, stopped (SIGINT) with its exit status and output kept; a vehicle that
+  cannot start says who holds its ports.
 * :func:`connect` / :func:`drain` / :func:`wait_for`: pymavlink client helpers.
 """
 
 from __future__ import annotations
 
-import fcntl
 import os
-import queue
 import signal
 import socket
-import subprocess
 import sys
-import tempfile
-import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from geopid.sitl.instances import reserve
+from geopid.sitl.ports import port_free
+from geopid.sitl.processes import VehicleProcess, VehicleStartError
+
 REPO = Path(__file__).resolve().parents[2]
-LOCK_DIR = Path(tempfile.gettempdir())
 
 
 def _udp_free(port: int) -> bool:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", port))
-        return True
-    except OSError:
-        return False
-    finally:
-        s.close()
+    return port_free("udp", port, "127.0.0.1")
 
 
 @contextmanager
 def reserve_instance(lo: int = 180, hi: int = 250) -> Iterator[int]:
-    """Yield a free instance number in [lo, hi), locked for the duration of the block.
+    """Yield an instance number in [lo, hi), leased for the duration of the block.
 
-    The default range stays clear of the companion's test blocks (100 + 20 per xdist
-    worker, ``companion.pytest_plugin``) and of ``companion demo`` (first free from 0).
+    The search starts at a place that depends on our pid, so that parallel test
+    workers seldom try the same instance first; exclusivity comes from the lease.
     """
-    start = lo + (os.getpid() * 7) % (hi - lo)
-    for k in range(hi - lo):
-        i = lo + (start - lo + k) % (hi - lo)
-        path = LOCK_DIR / f"sim-bridge-test-instance-{i}.lock"
-        fd = os.open(path, os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        if all(_udp_free(p) for p in (14540 + i, 14580 + i, 18570 + i)):
-            try:
-                yield i
-            finally:
-                fcntl.flock(fd, fcntl.LOCK_UN)
-                os.close(fd)
-            return
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
-    raise RuntimeError("no free sim-bridge instance")
+    with reserve(lo, hi, first=lo + (os.getpid() * 7) % (hi - lo)) as i:
+        yield i
 
 
 def command() -> list[str]:
@@ -84,57 +61,52 @@ def env() -> dict[str, str]:
     return e
 
 
+def _instance_of(args: tuple[str, ...]) -> int:
+    for k, a in enumerate(args[:-1]):
+        if a == "--instance":
+            return int(args[k + 1])
+    return 0
+
+
 class SimBridge:
-    """``python -m sim_bridge ARGS`` as a subprocess (use as a context manager)."""
+    """``sim-bridge ARGS`` as a subprocess (use as a context manager); started and ready on return.
+
+    Attributes: ``args`` (command line), ``proc`` (the ``subprocess.Popen``), ``banner``
+    (its first line), ``returncode`` (after :meth:`stop`), ``stderr`` (text so far).
+    """
 
     def __init__(self, *args: str, ready_timeout: float = 20.0) -> None:
-        self.args = [*command(), *args]
-        self._stderr = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen(
-            self.args, cwd=REPO, env=env(), stdout=subprocess.PIPE, stderr=self._stderr, text=True
-        )
-        self._lines: queue.Queue[str] = queue.Queue()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        self.banner = self._wait_banner(ready_timeout)
+        self.vehicle = VehicleProcess(_instance_of(args), extra_args=args, command=command(), env=env(), cwd=REPO)
+        self.args = self.vehicle.args
+        self.vehicle.start()
+        assert self.vehicle.proc is not None
+        self.proc = self.vehicle.proc
         self.returncode: int | None = None
-        self._stderr_text = ""
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self._lines.put(line)
+        self.banner = self._wait_banner(ready_timeout)
 
     def _wait_banner(self, timeout: float) -> str:
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                line = self._lines.get(timeout=0.1)
-            except queue.Empty:
-                if self.proc.poll() is not None:
+        try:
+            self.vehicle.wait_ready(timeout)
+            while time.monotonic() < deadline:  # printed just after the ports are bound
+                for line in self.vehicle.stdout_text().splitlines():
+                    if line.startswith("sim-bridge instance"):
+                        return line.strip()
+                if not self.vehicle.alive:
                     break
-                continue
-            if line.startswith("sim-bridge instance"):
-                return line.strip()
-        self.stop()
-        raise RuntimeError(f"sim-bridge did not start (rc={self.proc.returncode}): {self.stderr}")
+                time.sleep(0.02)
+            raise VehicleStartError(self.vehicle.failure("sim-bridge printed no banner;"))
+        except VehicleStartError as exc:
+            self.stop()
+            raise RuntimeError(f"sim-bridge did not start (rc={self.proc.returncode}): {exc}") from None
 
     @property
     def stderr(self) -> str:
-        if self._stderr.closed:
-            return self._stderr_text
-        self._stderr.seek(0)
-        return self._stderr.read()
+        return self.vehicle.stderr_text()
 
     def stop(self, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
-        """Signal the process and wait; returns its exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        """Signal the process and wait (SIGKILL after ``timeout`` s); returns its exit status."""
+        self.vehicle.stop(timeout, sig)
         self.returncode = self.proc.returncode
         return self.returncode
 
@@ -143,8 +115,6 @@ class SimBridge:
 
     def __exit__(self, *exc: Any) -> None:
         self.stop()
-        self._stderr_text = self.stderr
-        self._stderr.close()
 
 
 def connect(instance: int, port: int | None = None, source_system: int = 255, source_component: int = 190) -> Any:

@@ -95,7 +95,23 @@ INT_RANGES = {
     "Q": (0, 2**64 - 1),
     "q": (-(2**63), 2**63 - 1),
 }
-COMMANDS = (400, 176, 22, 21, 192, 185, 179, 511, 510, 512, 520, 246, 0, 65535, 31000)
+COMMANDS = (
+    M.MAV_CMD_COMPONENT_ARM_DISARM,
+    M.MAV_CMD_DO_SET_MODE,
+    M.MAV_CMD_NAV_TAKEOFF,
+    M.MAV_CMD_NAV_LAND,
+    M.MAV_CMD_DO_REPOSITION,
+    M.MAV_CMD_DO_FLIGHTTERMINATION,
+    M.MAV_CMD_DO_SET_HOME,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL,
+    M.MAV_CMD_REQUEST_MESSAGE,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+    0,  # and numbers no command has
+    65535,
+    31000,
+)
 
 
 # -- frames ----------------------------------------------------------------------------------
@@ -583,7 +599,7 @@ def hovering_vehicle(sitl_vehicle):
         for p in (off, gcs):
             p.send_msg(hb)  # the vehicle answers whoever spoke last
         assert _wait_for(lambda: off.snapshot().heartbeats and gcs.snapshot().heartbeats, 10.0)
-        command(off, sysid, 400, 1.0)
+        command(off, sysid, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         assert _wait_for(lambda: (400, 0) in off.snapshot().acks, 5.0), off.snapshot().acks
         command(off, sysid, 22, NAN, 0, 0, NAN, NAN, NAN, NAN)
         assert _wait_for(lambda: (22, 0) in off.snapshot().acks, 5.0)
@@ -650,7 +666,7 @@ def test_fuzz_vehicle_ports(hovering_vehicle, record_property) -> None:
     # The vehicle still answers a plain request on both links.
     for p in ports:
         before = p.snapshot().autopilot_versions
-        command(p, sysid, 512, 148.0)
+        command(p, sysid, M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION))
         assert _wait_for(lambda: p.snapshot().autopilot_versions > before, 5.0), "no AUTOPILOT_VERSION after fuzz"
         assert (512, 0) in p.snapshot().acks
 
@@ -673,7 +689,7 @@ def test_fuzz_vehicle_ports(hovering_vehicle, record_property) -> None:
     # errors_count1: rejected set-points, 2: unsupported commands, 3: other system, 4: refused; saturating).
     # (The fuzz may have slowed or stopped the SYS_STATUS stream with SET_MESSAGE_INTERVAL: ask for one.)
     n_before = len(off.snapshot().errors)
-    command(off, sysid, 512, float(M.MAVLINK_MSG_ID_SYS_STATUS))
+    command(off, sysid, M.MAV_CMD_REQUEST_MESSAGE, float(M.MAVLINK_MSG_ID_SYS_STATUS))
     assert _wait_for(lambda: len(off.snapshot().errors) > n_before, 5.0), "no SYS_STATUS on request"
     errs = off.snapshot().errors
     assert errs and all(a <= b for x, y in zip(errs, errs[1:]) for a, b in zip(x, y)), "counters not monotonic"
@@ -768,8 +784,10 @@ def offboard_server(sitl_instance):
     ep, link = server.endpoint, server.links[0]
     try:
         ep.handle(_att((1, 0, 0, 0), 0.5)(sysid), link)
-        ep.handle(M.MAVLink_command_long_message(sysid, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0), link)
-        ep.handle(M.MAVLink_command_long_message(sysid, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0), link)
+        ep.handle(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0), link)
+        ep.handle(
+            M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), link
+        )
         assert server.sim.vehicle.mode is Mode.OFFBOARD and server.sim.vehicle.armed
         yield server, sysid
     finally:
@@ -858,10 +876,22 @@ def test_set_home_with_absurd_coordinates_does_not_break_telemetry(offboard_serv
         (91.0, 181.0, 400.0),
         (47.4, 8.5, -3e38),
     ):
-        ep.handle(M.MAVLink_command_long_message(sysid, 1, 179, 0, 0, 0, 0, 0, lat, lon, alt), link)
+        ep.handle(M.MAVLink_command_long_message(sysid, 1, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 0, lat, lon, alt), link)
         ep.handle(
             M.MAVLink_command_int_message(
-                sysid, 1, 0, 179, 0, 0, 0, 0, 0, 0, int(min(2**31 - 1, lat * 1e7)), int(max(-(2**31), lon * 1e7)), alt
+                sysid,
+                1,
+                0,
+                M.MAV_CMD_DO_SET_HOME,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                int(min(2**31 - 1, lat * 1e7)),
+                int(max(-(2**31), lon * 1e7)),
+                alt,
             ),
             link,
         )

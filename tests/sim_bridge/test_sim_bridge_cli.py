@@ -45,7 +45,11 @@ def test_python_dash_m_runs_the_same_command() -> None:
     ],
 )
 def test_wrong_options_exit_2_with_a_message(args: list[str], needle: str) -> None:
-    r = run_cli("--instance", "249", *args) if "--instance" not in args else run_cli(*args)
+    if "--instance" in args:
+        r = run_cli(*args)
+    else:
+        with reserve_instance() as i:  # should a bad value slip through, the vehicle binds leased ports
+            r = run_cli("--instance", str(i), *args)
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr and "Traceback" not in r.stderr
 

@@ -1,4 +1,4 @@
-"""sim-bridge --lockstep (docs/CONTRACTS.md): fast, deterministic, and alive when the client stops."""
+"""sim-bridge --lockstep (docs/ARCHITECTURE.md section 5): fast, deterministic, and alive when the client stops."""
 
 from __future__ import annotations
 

@@ -11,6 +11,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from geopid.so3 import euler_zyx_from_matrix, matrix_from_euler_zyx, quat_from_matrix
 from mixer.airframe import default_airframe
+from sim_bridge.endpoint import Endpoint
 from sim_bridge.geo import GeoReference
 from sim_bridge.lockstep import LockstepCoordinator, LockstepState, round_tick
 from sim_bridge.modes import LandedState, Mode, Result, Severity
@@ -392,7 +393,7 @@ def test_thrust_body_extension_is_read_from_the_raw_payload() -> None:
     """SET_ATTITUDE_TARGET.thrust_body (MAVLink 2 extension) is missing from pymavlink's common.xml."""
     from pymavlink.dialects.v20.common import x25crc
 
-    from sim_bridge.endpoint import Endpoint
+    from sim_bridge.services.offboard import thrust_body
 
     base = mavlink2.MAVLink_set_attitude_target_message(1000, 1, 1, 32 | 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.0)
     packed = bytearray(base.pack(mavlink2.MAVLink(None, 255, 190)))
@@ -403,9 +404,9 @@ def test_thrust_body_extension_is_read_from_the_raw_payload() -> None:
     raw = header + payload + struct.pack("<H", crc.crc)
     msg = mavlink2.MAVLink(None).parse_buffer(raw)[0]
     assert msg.get_type() == "SET_ATTITUDE_TARGET" and msg.thrust == 0.0
-    assert Endpoint._thrust_body(msg) == pytest.approx((0.0, 0.0, -0.62))
+    assert thrust_body(msg) == pytest.approx((0.0, 0.0, -0.62))
     plain = mavlink2.MAVLink(None).parse_buffer(bytes(packed))[0]  # no extension on the wire: zeros
-    assert Endpoint._thrust_body(plain) == (0.0, 0.0, 0.0)
+    assert thrust_body(plain) == (0.0, 0.0, 0.0)
 
 
 # -- the endpoint without sockets ------------------------------------------------------------------
@@ -428,8 +429,7 @@ class FakeLink:
         return {m.command: m.result for m in self.sent if m.get_type() == "COMMAND_ACK"}
 
 
-def make_endpoint() -> tuple[object, Simulation, FakeLink]:
-    from sim_bridge.endpoint import Endpoint
+def make_endpoint() -> tuple[Endpoint, Simulation, FakeLink]:
     from sim_bridge.telemetry import GCS_RATES, ONBOARD_RATES
 
     sim = make_sim()
@@ -437,6 +437,9 @@ def make_endpoint() -> tuple[object, Simulation, FakeLink]:
     tel = TelemetryEncoder(sim, GeoReference(), 1)
     ep = Endpoint(sim, tel, [link], [StreamScheduler(ONBOARD_RATES), StreamScheduler(GCS_RATES)][:1], 1)  # type: ignore[list-item]
     return ep, sim, link
+
+
+UNKNOWN_COMMAND = 31999  # a MAV_CMD number nobody defines
 
 
 def cmd(command: int, *p: float) -> mavlink2.MAVLink_command_long_message:
@@ -449,49 +452,86 @@ def test_endpoint_acknowledges_every_command_and_survives_absurd_values() -> Non
 
     ep, sim, link = make_endpoint()
     for m in (
-        cmd(179, 0, 0, 0, 0, 47.4, 8.5, 1e10),
-        cmd(179, 0, 0, 0, 0, 1e30, 8.5, 400.0),
-        cmd(192, -1, 1, 0, math.nan, 1e30, 8.5, 400.0),
-        cmd(22, 0, 0, 0, 0, 0, 0, -3e38),
-        cmd(31999),
-        cmd(176, 1, 42, 0),
-        cmd(400, 7),
+        cmd(mavlink2.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 47.4, 8.5, 1e10),
+        cmd(mavlink2.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 1e30, 8.5, 400.0),
+        cmd(mavlink2.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, 1e30, 8.5, 400.0),
+        cmd(mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, -3e38),
+        cmd(UNKNOWN_COMMAND),
+        cmd(mavlink2.MAV_CMD_DO_SET_MODE, 1, 42, 0),
+        cmd(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 7),
     ):
         link.sent.clear()
-        ep.handle(m, link)  # type: ignore[attr-defined]
+        ep.handle(m, link)
         assert m.command in link.acks(), m
     for msg_id in sorted(STREAMABLE) + [mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION]:
-        link.send(ep.telemetry.build(msg_id))  # type: ignore[attr-defined]
-    assert ep.telemetry.home.alt == 488.0  # type: ignore[attr-defined]  # absurd homes were refused
-    ep.handle(cmd(179, 0, 0, 0, 0, 47.3, 8.6, 500.0), link)  # type: ignore[attr-defined]
-    assert link.acks()[179] == mavlink2.MAV_RESULT_ACCEPTED and ep.telemetry.home.alt == 500.0  # type: ignore[attr-defined]
-    ep.handle(cmd(31999), link)  # type: ignore[attr-defined]
-    assert link.acks()[31999] == mavlink2.MAV_RESULT_UNSUPPORTED and ep.counters.commands_unsupported == 2  # type: ignore[attr-defined]
+        link.send(ep.telemetry.build(msg_id))
+    assert ep.telemetry.home.alt == 488.0  # absurd homes were refused
+    ep.handle(cmd(mavlink2.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 47.3, 8.6, 500.0), link)
+    assert link.acks()[mavlink2.MAV_CMD_DO_SET_HOME] == mavlink2.MAV_RESULT_ACCEPTED and ep.telemetry.home.alt == 500.0
+    ep.handle(cmd(UNKNOWN_COMMAND), link)
+    assert link.acks()[UNKNOWN_COMMAND] == mavlink2.MAV_RESULT_UNSUPPORTED and ep.counters.commands_unsupported == 2
     assert sim.vehicle.mode is Mode.HOLD and not sim.vehicle.armed
 
 
 def test_endpoint_setpoint_masks_and_targets() -> None:
     ep, sim, link = make_endpoint()
     v = sim.vehicle
-    hs = ep.handle  # type: ignore[attr-defined]
+    hs = ep.handle
     hs(mavlink2.MAVLink_set_attitude_target_message(0, 1, 1, 128 | 3, [1, 0, 0, 0], 0, 0, 0.5, 0.4), link)
     assert v.counters.setpoints_rejected == 1  # attitude and roll/pitch rates all ignored: nothing to fly
     hs(mavlink2.MAVLink_set_attitude_target_message(0, 1, 1, 128, [0, 0, 0, 0], 0.1, 0.2, 0.3, 0.4), link)
-    sp = v._offboard_sp  # type: ignore[attr-defined]
+    sp = v._offboard_sp
     assert (
         isinstance(sp, RateSetpoint) and sp.rates == pytest.approx((0.1, 0.2, 0.3)) and sp.thrust == pytest.approx(0.4)
     )
     hs(mavlink2.MAVLink_set_attitude_target_message(0, 1, 1, 64 | 7, [1, 0, 0, 0], 0, 0, 0, 0.9), link)
-    sp = v._offboard_sp  # type: ignore[attr-defined]
+    sp = v._offboard_sp
     assert isinstance(sp, AttitudeSetpoint) and sp.thrust == pytest.approx(0.4)  # thrust ignored: the last one
     hs(mavlink2.MAVLink_set_attitude_target_message(0, 9, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5), link)
-    assert ep.counters.setpoints_other_target == 1  # type: ignore[attr-defined]
+    assert ep.counters.setpoints_other_target == 1
     sim.state = sim.plant.initial_state((0.0, 0.0, 0.0), yaw=math.pi / 2)  # facing east
     body = mavlink2.MAVLink_set_position_target_local_ned_message(
         0, 1, 1, mavlink2.MAV_FRAME_BODY_NED, 0b110111000111, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0
     )
     hs(body, link)
-    sp = v._offboard_sp  # type: ignore[attr-defined]
+    sp = v._offboard_sp
     assert isinstance(sp, PositionSetpoint) and sp.velocity == pytest.approx((0.0, 1.0, 0.0), abs=1e-12)
     hs(mavlink2.MAVLink_set_position_target_global_int_message(0, 1, 1, 5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0), link)
-    assert isinstance(v._offboard_sp, PositionSetpoint)  # type: ignore[attr-defined]  # not a message we take
+    assert isinstance(v._offboard_sp, PositionSetpoint)  # not a message we take
+
+
+def test_streams_and_services_are_registered_once() -> None:
+    """The stream registry gives PX4's default rates in the order they go out; every message id and
+    command has one handler, and registering one twice fails."""
+    from sim_bridge.endpoint import _register
+    from sim_bridge.telemetry import GCS_RATES, MESSAGES, ONBOARD_RATES, STREAMABLE, stream
+
+    M = mavlink2
+    ids = [
+        M.MAVLINK_MSG_ID_SYS_STATUS,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+        M.MAVLINK_MSG_ID_ATTITUDE,
+        M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        M.MAVLINK_MSG_ID_GPS_RAW_INT,
+        M.MAVLINK_MSG_ID_HOME_POSITION,
+        M.MAVLINK_MSG_ID_ODOMETRY,
+        M.MAVLINK_MSG_ID_HIGHRES_IMU,
+        M.MAVLINK_MSG_ID_BATTERY_STATUS,
+        M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS,
+    ]
+    onboard = [5.0, 5.0, 100.0, 50.0, 30.0, 50.0, 10.0, 0.5, 30.0, 50.0, 0.5, 10.0]
+    gcs = [1.0, 1.0, 15.0, 10.0, 1.0, 5.0, 1.0, 0.5, 0.0, 0.0, 0.5, 0.0]
+    assert list(ONBOARD_RATES.items()) == list(zip(ids, onboard))
+    assert list(GCS_RATES.items()) == list(zip(ids, gcs))
+    assert frozenset(ids) == STREAMABLE and M.MAVLINK_MSG_ID_AUTOPILOT_VERSION in MESSAGES
+    assert all(MESSAGES[i].name == M.mavlink_map[i].msgname for i in MESSAGES)
+    with pytest.raises(ValueError, match="ATTITUDE is registered twice"):
+        stream(M.MAVLink_attitude_message, onboard=1.0, gcs=1.0)(lambda self: None)
+    ep, _sim, _link = make_endpoint()
+    assert M.MAV_CMD_DO_SET_MODE in ep.commands.table and M.MAV_CMD_INJECT_FAILURE in ep.commands.table
+    table: dict[int, object] = {}
+    _register(table, [(1, "a")], "command")
+    with pytest.raises(ValueError, match="command 1 has two handlers"):
+        _register(table, [(1, "b")], "command")

@@ -26,13 +26,14 @@ from pymavlink.dialects.v20 import common as M
 
 from geopid.mavlink.signing import Verifier, configure_sender, load_key, parse_key
 from mixer.airframe import default_airframe
-from sim_bridge.endpoint import INT32_MAX, MAX_LOCKSTEP_TICK_US, REFUSAL_NOTICE_BURST
+from sim_bridge.endpoint import REFUSAL_NOTICE_BURST
 from sim_bridge.link import Link
 from sim_bridge.modes import Result
 from sim_bridge.notices import NoticeLimiter
 from sim_bridge.params import default_table
 from sim_bridge.plant.state import VehicleState
 from sim_bridge.server import ServerConfig, SimServer
+from sim_bridge.services.streams import INT32_MAX, MAX_LOCKSTEP_TICK_US
 from sim_bridge.sim import PlantOptions, Simulation
 from tests.helpers.vehicle import SimBridge, reserve_instance
 

@@ -32,9 +32,10 @@ from pathlib import Path
 
 import pytest
 
-from companion.sitl import _child_setup, instance_free, instance_ports
+from geopid.sitl.ports import instance_free, instance_ports, port_holders
+from geopid.sitl.processes import ChildProcess
 from geopid.view import entities as E
-from tests.geopid.view.test_rerun_flight import events, read_rrd, rrd_verify, wait_for_text
+from tests.helpers.rerun import events, read_rrd, rrd_verify, wait_for_text
 
 pytestmark = pytest.mark.sitl
 
@@ -59,29 +60,19 @@ class DemoRun:
 
     def __init__(self, args: list[str], tmp: Path, cwd: Path = ROOT, env: dict[str, str] | None = None) -> None:
         self.out_path, self.err_path = tmp / "demo.out", tmp / "demo.err"
-        self._out, self._err = open(self.out_path, "wb"), open(self.err_path, "wb")
-        self.proc = subprocess.Popen(
-            args,
-            stdin=subprocess.DEVNULL,
-            stdout=self._out,
-            stderr=self._err,
-            cwd=cwd,
-            env={**os.environ, **(env or {})},
-            preexec_fn=_child_setup,
-        )
+        self.child = ChildProcess(args, env=env, cwd=cwd, stdout_path=self.out_path, stderr_path=self.err_path)
+        self.child.start()
+        assert self.child.proc is not None
+        self.proc = self.child.proc
 
     def wait(self, timeout: float = 600.0) -> int:
         try:
-            return self.proc.wait(timeout=timeout)
+            return self.child.wait(timeout)
         finally:
             self.stop()
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGKILL)
-            self.proc.wait(10)
-        self._out.close()
-        self._err.close()
+        self.child.kill()  # its whole session: the demo and the vehicle it started
 
     @property
     def stdout(self) -> str:
@@ -207,14 +198,10 @@ def test_ctrl_c_mid_flight_lands_closes_the_recording_and_exits_130(demo, sitl_i
 
 
 def _pid_of_vehicle(instance: int) -> int:
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().split(b"\0")
-            except OSError:
-                continue
-            if any(c.endswith(b"sim-bridge") for c in cmd) and str(instance).encode() in cmd:
-                return int(d.name)
+    """The process holding the instance's offboard port: the vehicle the demo started."""
+    for h in port_holders(*instance_ports(instance)["offboard"]):
+        if h.pid is not None and "sim-bridge" in h.cmdline:
+            return h.pid
     raise AssertionError(f"no sim-bridge --instance {instance} running")
 
 

@@ -33,7 +33,7 @@ def _fly(sitl_vehicle, sitl_companion, *args: str, timeout: float = 150.0) -> di
 
 def test_helix_motors_matches_offline_loop(sitl_vehicle, sitl_companion) -> None:
     """Same plant, same law, only the wire differs: steady state within 5 % of geopid/lab/offline.py."""
-    from geopid.lab.offline import fly as offline_fly  # scripts/ is on sys.path (tests/conftest.py)
+    from geopid.lab.offline import fly as offline_fly
 
     rep = _fly(sitl_vehicle, sitl_companion, "--mode", "motors")
     _, off = offline_fly("paper-helix")

@@ -119,7 +119,7 @@ def test_demo_starts_the_vehicle_and_flies(sitl_instance, tmp_path: Path) -> Non
     rep = json.loads(report.read_text())
     assert rep["ok"] and rep["scenario"] == "paper-helix" and rep["mission_flown_s"] == pytest.approx(3.0)
     # the vehicle it started is gone again
-    from companion.sitl import instance_free
+    from geopid.sitl.ports import instance_free
 
     deadline = time.monotonic() + 5
     while not instance_free(sitl_instance):

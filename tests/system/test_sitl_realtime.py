@@ -7,12 +7,11 @@ loose on purpose and the numbers are reported, not tuned to one quiet machine.
 from __future__ import annotations
 
 import re
-import subprocess
 import time
 
 import pytest
 
-from companion.sitl import port_free
+from geopid.sitl.ports import describe_busy, port_free
 
 pytestmark = pytest.mark.sitl
 
@@ -22,15 +21,6 @@ HOVER = ("--scenario", "hover", "--set", "initial.offset=[0.0, 0.0, 0.0]")
 # process, so the flight tests below allow 0.5 s before a state counts as stale;
 # the 0.2 s default itself is what the vehicle-killed test exercises.
 RT_STALE = ("--stale-timeout", "0.5")
-
-
-def _udp_holders(ports: tuple[int, ...]) -> str:
-    """The ``ss`` lines of the UDP sockets bound to ``ports`` (for a failure message)."""
-    try:
-        out = subprocess.run(["ss", "-uanp"], capture_output=True, text=True, timeout=5).stdout
-    except (OSError, subprocess.SubprocessError) as exc:
-        return f"ports {ports} busy (ss failed: {exc})"
-    return "\n".join(ln for ln in out.splitlines() if any(f":{p} " in ln for p in ports)) or f"ports {ports} busy"
 
 
 def wait_for_text(run, pattern: str, timeout: float) -> float:
@@ -130,7 +120,7 @@ def test_daemon_reports_loss_and_reconnects(sitl_vehicle, sitl_companion, tmp_pa
     deadline = time.monotonic() + 5.0
     while not all(port_free("udp", p) for p in vehicle_ports) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert all(port_free("udp", p) for p in vehicle_ports), _udp_holders(vehicle_ports)
+    assert all(port_free("udp", p) for p in vehicle_ports), describe_busy(("udp", p) for p in vehicle_ports)
     sitl_vehicle(scenario="hover", lockstep=True, instance=instance)
     deadline = time.monotonic() + 20
     while ctl(sock, ["status"])["state"] != "idle":

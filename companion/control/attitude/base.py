@@ -1,4 +1,4 @@
-"""The attitude-controller interface, its diagnostics record and the factory.
+"""The attitude-controller interface, its diagnostics record and input checks (the factory: ``registry``).
 
 Every attitude law of the companion (the paper's geometric PID, the geometric
 PD, the classic Euler-angle PID and the PX4-style cascade) follows
@@ -22,11 +22,17 @@ PD, the classic Euler-angle PID and the PX4-style cascade) follows
 
 ``reset()`` zeroes the integrator state; ``last`` is the
 :class:`AttitudeDiagnostics` of the latest ``update`` (``None`` before one).
+The bundled laws also have ``integrator_used`` (the ``last.integrator`` of the latest
+``update`` without building the diagnostics), which the control stack reports per tick.
+
+A law may also follow :class:`FloatAttitudeLaw` (``update_floats`` on plain floats):
+``companion.control_stack.ControlStack`` then runs it in its float fast path when the
+law's registry entry says so (``companion.control.attitude.registry``, ``fast=True``).
+The laws are built by name through that registry (``make_attitude_controller``).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
@@ -34,16 +40,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-Array = NDArray[np.float64]
+from geopid.so3 import angle
 
-#: The names :func:`make_attitude_controller` accepts (``control.attitude``).
-CONTROLLER_NAMES = (
-    "geometric_pid",
-    "geometric_pd",
-    "euler_pid",
-    "euler_pid_unwrapped",
-    "px4_cascade",
-)
+Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -97,6 +96,27 @@ class AttitudeController(Protocol):
     def last(self) -> AttitudeDiagnostics | None:
         """Diagnostics of the latest ``update`` (``None`` before the first)."""
         ...
+
+
+@runtime_checkable
+class FloatAttitudeLaw(AttitudeController, Protocol):
+    """An attitude law with a float form of ``update`` (the control stack's hot path).
+
+    ``update_floats(r, w, d, a, b, dt, saturated)``: ``r``, ``d`` the rows of ``R`` and
+    ``R_d`` (``ndarray.tolist()`` of the (3, 3)), ``w``, ``a``, ``b`` the 3 floats of
+    ``Omega``, ``Omega_d``, ``dOmega_d``; the same arithmetic and state change as
+    ``update``. Returns a flat tuple of floats: ``[0:3]`` the torque (N m, body FRD),
+    ``[6:15]`` ``Q = R_d^T R`` row-major, ``[15:18]`` ``omega = Omega - Q^T Omega_d``
+    (rad/s). ``integrator_used``: the (3,) integrator state the latest torque used (None
+    before one).
+    """
+
+    def update_floats(
+        self, r: Any, w: Any, d: Any, a: Any, b: Any, dt: float, saturated: bool = False
+    ) -> tuple[float, ...]: ...
+
+    @property
+    def integrator_used(self) -> Array | None: ...
 
 
 def inertia_of(airframe: Any) -> Array:
@@ -157,61 +177,10 @@ def attitude_error(R_d: ArrayLike, R: ArrayLike, Omega_d: ArrayLike, Omega: Arra
     """The paper's error quantities for diagnostics: ``(Q, omega, angle)``.
 
     ``Q = R_d^T R`` (3, 3) (paper (3)), ``omega = Omega - Q^T Omega_d`` (3,) rad/s body
-    (paper (4)) and the rotation angle of ``Q`` (rad, in [0, pi], by ``atan2`` of its
-    sine and cosine: accurate near 0 and near pi). Unchecked inputs: the laws call it on
-    what their ``update`` already validated.
+    (paper (4)) and the rotation angle of ``Q`` (rad, in [0, pi], ``geopid.so3.angle``:
+    accurate near 0 and near pi). Unchecked inputs: the laws call it on what their
+    ``update`` already validated.
     """
     q = np.asarray(R_d, dtype=float).T @ np.asarray(R, dtype=float)
     omega = np.asarray(Omega, dtype=float) - q.T @ np.asarray(Omega_d, dtype=float)
-    c = 0.5 * (q[0, 0] + q[1, 1] + q[2, 2] - 1.0)
-    s = 0.5 * math.hypot(q[2, 1] - q[1, 2], q[0, 2] - q[2, 0], q[1, 0] - q[0, 1])
-    return q, omega, math.atan2(s, c)
-
-
-def make_attitude_controller(control_cfg: Any, airframe: Any, name: str | None = None) -> AttitudeController:
-    """Build the attitude law a scenario's ``[control]`` table asks for.
-
-    Args:
-        control_cfg: the scenario's ``ControlConfig`` (``scenario.config``):
-            uses ``attitude`` (one of :data:`CONTROLLER_NAMES`), ``variant``
-            (``"paper"`` | ``"corrected"``, geometric laws only) and
-            ``attitude_gains`` (``K`` (3,), ``k_P``, ``k_D``, ``k_I``).
-            The Euler PID derives its gains from the same four numbers (see
-            :meth:`EulerPID.matched_to_geometric`); the PX4 cascade uses PX4's
-            default parameters.
-        airframe: a ``mixer.Airframe`` (its ``inertia`` is used, and the whole
-            airframe is passed to the PX4 cascade) or an inertia (3, 3) / (3,).
-        name: overrides ``control_cfg.attitude`` (to fly a baseline with a
-            scenario's gains).
-
-    Raises:
-        ValueError: unknown controller name or variant, invalid gains
-            (Theorem 1 / Lemma 1 conditions), invalid inertia.
-    """
-    kind = name if name is not None else getattr(control_cfg, "attitude", "geometric_pid")
-    if kind not in CONTROLLER_NAMES:
-        raise ValueError(
-            f"control.attitude: unknown controller {kind!r}; expected one of {', '.join(CONTROLLER_NAMES)}"
-        )
-    gains = getattr(control_cfg, "attitude_gains", None)
-    variant = getattr(control_cfg, "variant", "corrected")
-    j = inertia_of(airframe)
-    # Imported here: the concrete laws import this module for the interface.
-    if kind in ("geometric_pid", "geometric_pd"):
-        from companion.control.attitude.geometric_pid import GeometricPID
-
-        if gains is None:
-            raise ValueError("control.attitude_gains: missing (K, k_P, k_D, k_I)")
-        k_i = 0.0 if kind == "geometric_pd" else float(gains.k_I)
-        return GeometricPID(j, gains.K, gains.k_P, gains.k_D, k_i, variant=variant, name=kind)
-    if kind in ("euler_pid", "euler_pid_unwrapped"):
-        from companion.control.attitude.euler_pid import EulerPID
-
-        if gains is None:
-            raise ValueError("control.attitude_gains: missing (K, k_P, k_D, k_I)")
-        return EulerPID.matched_to_geometric(
-            j, gains.K, gains.k_P, gains.k_D, gains.k_I, wrap_yaw=(kind == "euler_pid"), name=kind
-        )
-    from companion.control.attitude.px4_cascade import Px4CascadeAttitude
-
-    return Px4CascadeAttitude(airframe)
+    return q, omega, angle(q)

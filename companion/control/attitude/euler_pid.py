@@ -241,6 +241,11 @@ class EulerPID:
         return np.array(out[0])
 
     @property
+    def integrator_used(self) -> Array | None:
+        """The integral (3,) the latest ``update`` used for its torque (= ``last.integrator``), None before one."""
+        return None if self._last is None else np.array(self._last[1])
+
+    @property
     def last(self) -> AttitudeDiagnostics | None:
         """Diagnostics of the latest ``update`` (built on demand), ``None`` before one."""
         if self._last is None:

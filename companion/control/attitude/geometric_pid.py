@@ -130,6 +130,7 @@ from companion.control.attitude.base import (
     as_vector3,
     inertia_of,
 )
+from geopid.so3 import angle_entries
 
 Array = NDArray[np.float64]
 
@@ -162,8 +163,9 @@ def validate_attitude_gains(
             return float(x)
         return x
 
+    k_list: Any = K
     try:
-        k_list = [plain(x) for x in K]  # type: ignore[union-attr]
+        k_list = [plain(x) for x in k_list]
     except TypeError:
         k_list = K  # not iterable: the schema names it
     table = {"K": k_list, "k_P": plain(k_P), "k_D": plain(k_D), "k_I": plain(k_I)}
@@ -220,7 +222,7 @@ class GeometricPID:
         j = inertia_of(J)
         self.J: Array = j.copy()
         self.J.setflags(write=False)
-        self.J_inv: Array = np.linalg.inv(j)  # once, here; never in update()
+        self.J_inv: Array = np.asarray(np.linalg.inv(j), dtype=np.float64)  # once, here; never in update()
         self.J_inv.setflags(write=False)
         self.K = (k1, k2, k3)
         self.k_P, self.k_D, self.k_I = kp, kd, ki
@@ -483,8 +485,6 @@ class GeometricPID:
             return None
         out, f, hold = self._last
         q = np.array(out[6:15]).reshape(3, 3)
-        c = 0.5 * (out[6] + out[10] + out[14] - 1.0)
-        s = 0.5 * math.sqrt((out[13] - out[11]) ** 2 + (out[8] - out[12]) ** 2 + (out[9] - out[7]) ** 2)
         terms = {
             "P": np.array(out[21:24]),
             "D": np.array(out[24:27]),
@@ -495,7 +495,7 @@ class GeometricPID:
         return AttitudeDiagnostics(
             controller=self.name,
             Q=q,
-            angle_error=math.atan2(s, c),
+            angle_error=angle_entries(*out[6:15]),
             omega=np.array(out[15:18]),
             S_K=np.array(out[18:21]),
             tau=np.array(out[0:3]),

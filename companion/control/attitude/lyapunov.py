@@ -21,7 +21,7 @@ frames as :mod:`companion.control.attitude.geometric_pid`: ``Q = R_d^T R`` (3),
   So for ``variant="paper"`` the true derivative is
   ``vdot_paper + dropped_term``; for ``variant="corrected"`` it is ``vdot_paper``
   (:func:`vdot_true`). Both are checked against numerical derivatives along
-  closed-loop trajectories in ``tests/test_geometric_pid.py``.
+  closed-loop trajectories in ``tests/companion/test_geometric_pid.py``.
 
 * :func:`disturbance_term`, Theorem 2 (eq. (21), (23)): a torque ``D`` in
   ``J dOmega/dt = (J Omega) x Omega + tau + D`` adds ``(2 omega - F_I)^T D``.
@@ -110,7 +110,10 @@ def s_k(Q: ArrayLike, K: Sequence[float] | ArrayLike) -> Array:
     q = _mat(Q, "Q")
     k = _vec(K, "K")
     e = np.eye(3)
-    return sum(k[i] * np.cross(q.T @ e[i], e[i]) for i in range(3))  # type: ignore[return-value]
+    total = np.zeros(3)  # as sum() from 0: the same additions in the same order
+    for i in range(3):
+        total = total + k[i] * np.cross(q.T @ e[i], e[i])
+    return total
 
 
 def lyapunov_V(

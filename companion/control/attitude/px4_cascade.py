@@ -88,6 +88,11 @@ class Px4CascadeAttitude:
         return tau
 
     @property
+    def integrator_used(self) -> Array | None:
+        """PX4's rate integral (3,) the latest ``update`` used (= ``last.integrator``), None before one."""
+        return None if self._last is None else self._last[4]
+
+    @property
     def last(self) -> AttitudeDiagnostics | None:
         """Diagnostics of the latest ``update``, ``None`` before one."""
         if self._last is None:

@@ -40,6 +40,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
+from typing import Any
 
 from geopid.lab.bench.core import Row, format_rows, log, machine_info, markdown_rows, skipped_row
 
@@ -62,20 +63,30 @@ def _placeholder_rows(section: int, why: str) -> list[Row]:
 
 
 def _in_order(section: int, rows: list[Row]) -> list[Row]:
-    """``rows`` in the order of :mod:`bench_lib.names`; an expected row not produced is added, skipped."""
+    """``rows`` in the order of :mod:`geopid.lab.bench.names`; an expected row not produced is added, skipped."""
     from geopid.lab.bench.names import expected_names
 
     by_name = {r.name: r for r in rows}
-    out = [
-        by_name.pop(name, None) or skipped_row(name, unit, "not produced by this run", section)
-        for name, unit in expected_names(section)
-    ]
+    out: list[Row] = []
+    for name, unit in expected_names(section):
+        row = by_name.pop(name, None)
+        out.append(row if row is not None else skipped_row(name, unit, "not produced by this run", section))
     return out + list(by_name.values())
 
 
-def run(quick: bool, only: set[int], repeats: int | None) -> tuple[list[Row], dict]:
+def run(quick: bool, only: set[int], repeats: int | None) -> tuple[list[Row], dict[str, Any]]:
+    """Run the sections in ``only`` (the others are placeholder rows, skipped); every section's rows in order.
+
+    Args:
+        quick: the short versions (about 1-2 minutes), rotorpy optional.
+        only: section numbers to run (keys of ``SECTIONS``).
+        repeats: repeats per figure (None: 3 quick, 7 full).
+
+    Returns:
+        (rows of all sections, profiles: key -> ``{"tool", "top"}`` or, for ``*breakdown_us``, name -> us per call).
+    """
     rows: list[Row] = []
-    profiles: dict = {}
+    profiles: dict[str, Any] = {}
     rep = repeats or (3 if quick else 7)
     for sec, title in SECTIONS.items():
         if sec not in only:
@@ -110,7 +121,8 @@ def run(quick: bool, only: set[int], repeats: int | None) -> tuple[list[Row], di
     return rows, profiles
 
 
-def format_profiles(profiles: dict) -> str:
+def format_profiles(profiles: dict[str, Any]) -> str:
+    """``profiles`` of :func:`run` as indented text (top functions by self time, step breakdowns)."""
     lines = []
     for key, val in profiles.items():
         if key.endswith("breakdown_us"):
@@ -125,6 +137,7 @@ def format_profiles(profiles: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``scripts/bench.py``: run the benchmarks, print the table, write ``--json`` / ``--markdown``; exit code 0."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the rows as JSON")
     ap.add_argument("--markdown", type=Path, default=None, metavar="OUT", help="write the rows as a Markdown table")

@@ -9,14 +9,16 @@ finite difference and the allocator's desaturation see real inputs). Two of ours
   ``Reference.sample(t)`` + ``companion.control_stack.ControlStack.step``
   (position loop, finite-difference ``Omega_d``, GeometricPID, Allocator, and
   the stack's own error bookkeeping);
-* ``controller.composite``: the same modules called directly, as
-  ``geopid/lab/offline.py`` does (no bookkeeping): the floor the modules set.
+* ``controller.composite``: the stack's generic path (``ControlStack(...,
+  fast_path=False)``): the same modules through their public calls, with the
+  stack's bookkeeping.
 
 Baseline: rotorpy's ``SE3Control.update(t, state, flat_output)`` on its own
-recorded closed-loop flight (:mod:`bench_lib.rotorpy_side`).
+recorded closed-loop flight (:mod:`geopid.lab.bench.rotorpy_side`).
 
-The per-module breakdown times each call of the composite separately
-(``perf_counter_ns`` around each, about 0.1 us of overhead per call).
+The per-module breakdown times each module's public call inside the generic step
+(``perf_counter_ns`` around each, about 0.1 us of overhead per call) against the
+fast stack's total.
 """
 
 from __future__ import annotations
@@ -48,10 +50,25 @@ PART_LABELS = {
 }
 
 
+class _Timed:
+    """A module call with its time counted (``perf_counter_ns`` around it, about 0.1 us of overhead)."""
+
+    def __init__(self, fn: Any) -> None:
+        self.fn = fn
+        self.ns = 0
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter_ns()
+        out = self.fn(*args, **kwargs)
+        self.ns += time.perf_counter_ns() - t0
+        return out
+
+
 class Replay:
-    """A recorded flight and fresh controllers that replay it."""
+    """A recorded flight and fresh control stacks that replay it."""
 
     def __init__(self, duration: float) -> None:
+        from companion.control.reference import make_reference
         from companion.state_estimate import make_state
         from geopid.lab import offline as ol
         from geopid.scenario import load_scenario
@@ -60,6 +77,7 @@ class Replay:
         self.sc = load_scenario("paper-helix", ["plant.actuation=motors"])
         res = ol.run_flight(self.sc, duration=duration)
         self.af = ol.scenario_airframe(self.sc)
+        self.reference = make_reference(self.sc.reference)
         self.ts = [float(t) for t in res.t]
         self.states = [
             make_state(float(res.t[k]), res.position[k], res.velocity[k], quat_from_matrix(res.R[k]), res.omega[k], 0.0)
@@ -71,78 +89,57 @@ class Replay:
     def _fresh(self) -> None:
         from companion.control_stack import ControlStack
         from companion.outputs import OutputMode
-        from geopid.lab import offline as ol
 
-        self.comp = ol.build(self.sc)
         self.stack = ControlStack(self.sc, self.af, OutputMode.MOTORS, H)
+        self.generic = ControlStack(self.sc, self.af, OutputMode.MOTORS, H, fast_path=False)
 
-    def run_stack(self, n: int) -> None:
-        ref, step, ts, states, m = self.comp.reference, self.stack.step, self.ts, self.states, self.n
+    def _run(self, stack: Any, n: int) -> None:
+        ref, step, ts, states, m = self.reference, stack.step, self.ts, self.states, self.n
         for k in range(n):
             j = k % m
             if j == 0:
-                self.stack.reset()
+                stack.reset()
             step(states[j], ref.sample(ts[j]))
 
+    def run_stack(self, n: int) -> None:
+        """``n`` steps of the companion's stack (its float fast path)."""
+        self._run(self.stack, n)
+
     def run_composite(self, n: int) -> None:
-        c = self.comp
-        ref, pc, ar, ctrl, alloc = c.reference, c.position, c.attitude_reference, c.controller, c.allocator
-        ts, states, m = self.ts, self.states, self.n
-        sat = False
-        for k in range(n):
-            j = k % m
-            if j == 0:
-                ar.reset()
-                ctrl.reset()
-                sat = False
-            s = states[j]
-            r = ref.sample(ts[j])
-            o = pc.update(s.position, s.velocity, s.R, r)
-            a = ar.update(o.R_d)
-            tau = ctrl.update(s.R, s.omega, a, H, saturated=sat)
-            res = alloc.allocate(tau, o.thrust)
-            sat = res.saturated
+        """``n`` steps of the stack's generic path: the modules' public calls."""
+        self._run(self.generic, n)
 
     def breakdown(self, n: int) -> dict[str, float]:
-        """Mean microseconds per call of each module over ``n`` composite steps."""
-        c = self.comp
-        ref, pc, ar, ctrl, alloc = c.reference, c.position, c.attitude_reference, c.controller, c.allocator
-        ts, states, m = self.ts, self.states, self.n
+        """Mean microseconds per call of each module over ``n`` generic steps, and the fast stack's total."""
+        from companion.control_stack import ControlStack
+        from companion.outputs import OutputMode
+
+        g = ControlStack(self.sc, self.af, OutputMode.MOTORS, H, fast_path=False)
+        # Each module's public call, timed where the generic step makes it.
+        calls = [(g.position, "update"), (g._fd, "update"), (g.attitude, "update"), (g.allocator, "allocate")]
+        timed = [_Timed(getattr(obj, name)) for obj, name in calls]
+        for (obj, name), t in zip(calls, timed):
+            setattr(obj, name, t)  # an instance attribute: the step's call finds it first
+        ref, ts, states, m = self.reference, self.ts, self.states, self.n
         ns = time.perf_counter_ns
-        acc = [0, 0, 0, 0, 0]
+        sample_ns = 0
         stack_ns = 0
-        sat = False
-        ar.reset()
-        ctrl.reset()
-        self.stack.reset()
         for k in range(n):
             j = k % m
             if j == 0:
-                ar.reset()
-                ctrl.reset()
+                g.reset()
                 self.stack.reset()
-                sat = False
             s = states[j]
             t0 = ns()
             r = ref.sample(ts[j])
             t1 = ns()
-            o = pc.update(s.position, s.velocity, s.R, r)
+            g.step(s, r)
             t2 = ns()
-            a = ar.update(o.R_d)
-            t3 = ns()
-            tau = ctrl.update(s.R, s.omega, a, H, saturated=sat)
-            t4 = ns()
-            res = alloc.allocate(tau, o.thrust)
-            t5 = ns()
-            sat = res.saturated
             self.stack.step(s, r)
-            t6 = ns()
-            acc[0] += t1 - t0
-            acc[1] += t2 - t1
-            acc[2] += t3 - t2
-            acc[3] += t4 - t3
-            acc[4] += t5 - t4
-            stack_ns += t6 - t5
+            t3 = ns()
+            sample_ns += t1 - t0
+            stack_ns += t3 - t2
+        acc = [sample_ns] + [t.ns for t in timed]
         out = {PART_LABELS[key]: a / n / 1e3 for key, a in zip(PART_KEYS, acc)}
         modules = sum(acc[1:]) / n / 1e3
         out[PART_LABELS["controlstack_step_total"]] = stack_ns / n / 1e3
@@ -175,7 +172,7 @@ def controller_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any
     rows = []
     notes = {
         "stack": "Reference.sample + ControlStack.step (motors mode): what the companion runs per tick",
-        "composite": "the same modules called directly (offline_loop composition), no stack bookkeeping",
+        "composite": "ControlStack.step's generic path: the same modules through their public calls",
     }
     for key in ("stack", "composite"):
         a = ours[key]
@@ -205,8 +202,8 @@ def controller_rows(quick: bool, repeats: int) -> tuple[list[Row], dict[str, Any
 
     bd = rep.breakdown(min(rep.n * 3, 3000 if quick else 9000))
     labels = {v: k for k, v in PART_LABELS.items()}
-    for name, us in bd.items():
-        rows.append(Row(f"controller.part.{labels[name]}", us, "us/call", section=3, note=name, repeats=1))
+    for name, part_us in bd.items():
+        rows.append(Row(f"controller.part.{labels[name]}", part_us, "us/call", section=3, note=name, repeats=1))
 
     prof: dict[str, Any] = {}
     tool, top = profile_top(lambda: rep.run_stack(n_stack))

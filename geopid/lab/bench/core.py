@@ -20,7 +20,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Protocol, cast
 
 ROTORPY_MISSING = "rotorpy not installed (pip install .[bench])"
 
@@ -64,6 +64,7 @@ class Row:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
+        """The row as JSON-ready data: non-finite floats become None, numpy scalars plain numbers."""
         d = asdict(self)
         return {k: _clean(v) for k, v in d.items()}
 
@@ -91,6 +92,7 @@ def skipped_row(
 
 
 def median(xs: Sequence[float]) -> float:
+    """Median of ``xs`` (at least one sample), as a float."""
     return float(statistics.median(xs))
 
 
@@ -100,6 +102,7 @@ def spread(xs: Sequence[float]) -> float:
 
 
 def percentile(xs: Sequence[float], q: float) -> float:
+    """The ``q``-th percentile (0..100) of ``xs``, linear between order statistics; nan for no sample."""
     s = sorted(xs)
     if not s:
         return math.nan
@@ -148,6 +151,7 @@ class Paired:
 
     @property
     def ratios(self) -> list[float]:
+        """Per-repeat ratios ours / baseline (from :func:`paired_rates`, in ops/s: > 1 means ours is faster)."""
         return [a / b for a, b in zip(self.ours, self.base)]
 
 
@@ -181,7 +185,7 @@ def profile_top(fn: Callable[[], Any], top: int = 8, prefer: str = "auto") -> tu
     """
     if prefer in ("auto", "pyinstrument"):
         try:
-            from pyinstrument import Profiler  # type: ignore[import-not-found]
+            from pyinstrument import Profiler
         except ImportError:
             if prefer == "pyinstrument":
                 raise
@@ -215,15 +219,26 @@ def profile_top(fn: Callable[[], Any], top: int = 8, prefer: str = "auto") -> tu
     pr.enable()
     fn()
     pr.disable()
-    st = pstats.Stats(pr)
+    st = cast(_RawStats, pstats.Stats(pr))
     rows = []
     total = 0.0
-    for (file, line, func), (_cc, _nc, tt, _ct, _callers) in st.stats.items():  # type: ignore[attr-defined]
+    for (file, line, func), (_cc, _nc, tt, _ct, _callers) in st.stats.items():
         total += tt
         rows.append((f"{func} ({_short(file)}:{line})", tt))
     rows.sort(key=lambda kv: -kv[1])
     total = total or 1.0
     return "cProfile", [(k, v / total) for k, v in rows[:top]]
+
+
+class _RawStats(Protocol):
+    """``pstats.Stats`` with its raw table, which typeshed's stub does not declare.
+
+    ``stats``: ``{(file, line, function): (primitive calls, calls, self time (s), cumulative time (s), callers)}``
+    (CPython ``Lib/pstats.py``). ``get_stats_profile()`` is typed but keys functions by name alone, so two
+    functions of one name in different files would merge.
+    """
+
+    stats: dict[tuple[str, int, str], tuple[int, int, float, float, dict[Any, Any]]]
 
 
 def _short(path: str) -> str:
@@ -257,7 +272,7 @@ def machine_info() -> dict[str, Any]:
     info["OPENBLAS_CORETYPE"] = os.environ.get("OPENBLAS_CORETYPE")
     info["OPENBLAS_L2_SIZE"] = os.environ.get("OPENBLAS_L2_SIZE")
     try:
-        from threadpoolctl import threadpool_info  # type: ignore[import-not-found]
+        from threadpoolctl import threadpool_info
 
         blas = [
             {k: d.get(k) for k in ("internal_api", "version", "architecture", "num_threads")}
@@ -292,6 +307,7 @@ def _cpu_model() -> str:
 
 
 def fmt_num(x: float | None, digits: int = 3) -> str:
+    """``x`` for a table: ``-`` for None or non-finite, ``yes``/``no`` for a bool, else ``digits`` significant digits."""
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "-"
     if isinstance(x, bool):
@@ -358,4 +374,5 @@ def markdown_rows(rows: Sequence[Row]) -> str:
 
 
 def log(msg: str) -> None:
+    """Print a progress line at once (the bench runs for minutes)."""
     print(msg, flush=True)

@@ -74,4 +74,5 @@ def expected_names(section: int) -> list[tuple[str, str]]:
 
 
 def all_expected() -> list[str]:
+    """Names of every row of every section, in section order."""
     return [name for sec in sorted(_EXPECTED) for name, _unit in _EXPECTED[sec]]

@@ -3,7 +3,7 @@
 Figure 1 replays a recorded closed-loop paper-helix flight (motors actuation,
 so ``Quadrotor.step`` sees real rotor commands): each timed call is
 ``quad.step(state_k, u_k, h)`` from the recorded state ``k``, exactly as the
-rotorpy baseline replays its own recorded flight (:mod:`bench_lib.rotorpy_side`).
+rotorpy baseline replays its own recorded flight (:mod:`geopid.lab.bench.rotorpy_side`).
 The paper-helix disturbance is on; ``h = 0.01 s`` for both.
 
 Figure 2 steps N vehicles together (``BatchQuadrotor.step``) from hover with
@@ -213,7 +213,7 @@ def batch_rows(quick: bool, repeats: int) -> list[Row]:
             section=2,
             note=f"BatchQuadrotor.step, N = {n_veh}, paper, lag 20 ms; {1e6 / median(p.ours):.0f} us per batch step",
         )
-        if target:
+        if target and row.value is not None:
             row.met = row.value >= 3e6
         rows.append(row)
     return rows

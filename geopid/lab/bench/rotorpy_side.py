@@ -10,23 +10,26 @@ climbing 0.2 m/s), starting 1 m off, at the same step ``h`` as ours. Drag
 
 from __future__ import annotations
 
+import importlib
 import math
 from typing import Any
 
 import numpy as np
 
-W = 2.0 * math.pi / 10.0
+W = 2.0 * math.pi / 10.0  # angular rate of the helix (rad/s): period 10 s
 
 
 def available() -> bool:
+    """rotorpy imports (it is an optional extra: ``pip install .[bench]``)."""
     try:
-        import rotorpy  # noqa: F401
+        importlib.import_module("rotorpy")
     except ImportError:
         return False
     return True
 
 
 def version() -> str | None:
+    """rotorpy's installed version, or None."""
     try:
         from importlib.metadata import version as v
 

@@ -1,8 +1,9 @@
 """Figures 4-7: the vehicle (``sim-bridge``) and the companion as two processes over UDP.
 
-Every flight here is the brief's pair of commands, on a free SITL instance
-(searched from :data:`FIRST_INSTANCE` up, so the bench does not take the low
-instances that tests and other users start on)::
+Every flight here is the brief's pair of commands, on a SITL instance leased
+from :data:`FIRST_INSTANCE` up (:func:`geopid.sitl.instances.allocate`, so the
+bench does not take the low instances that users start on by hand, and no other
+process takes its ports meanwhile), both started by :mod:`geopid.sitl.processes`::
 
     sim-bridge --instance N [--lockstep] --scenario paper-helix --physics-rate 250
     companion fly [--lockstep] --mode motors --url udpin://127.0.0.1:1454N --rate 250 \\
@@ -21,6 +22,7 @@ and psutil samples of both processes (RSS, CPU time) every
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -36,6 +38,8 @@ from typing import Any
 
 from geopid.lab.bench.core import Row, log, skipped_row
 from geopid.lab.bench.names import LOCKSTEP_PAIRS, expected_names
+from geopid.sitl.instances import allocate
+from geopid.sitl.processes import CompanionProcess, VehicleProcess, companion_command, sim_bridge_command
 
 FIRST_INSTANCE = 200
 SAMPLE_PERIOD = 0.25  # s between psutil samples
@@ -52,14 +56,7 @@ BASELINE_PAIRS_FULL = 3
 
 
 def _bin(name: str) -> list[str]:
-    beside = Path(sys.executable).parent / name
-    if beside.is_file() and os.access(beside, os.X_OK):
-        return [str(beside)]
-    found = shutil.which(name)
-    if found:
-        return [found]
-    module = {"companion": "companion.cli", "sim-bridge": "sim_bridge.cli"}[name]
-    return [sys.executable, "-m", module]
+    return {"companion": companion_command, "sim-bridge": sim_bridge_command}[name]()
 
 
 # ---------------------------------------------------------------------- sampling
@@ -129,19 +126,6 @@ class Sampler:
 # ---------------------------------------------------------------------- one pair
 
 
-_taken: set[int] = set()
-
-
-def _free_instance() -> int:
-    from companion.sitl import instance_free
-
-    for i in range(FIRST_INSTANCE, 250):
-        if i not in _taken and instance_free(i):
-            _taken.add(i)
-            return i
-    raise RuntimeError(f"no free SITL instance in {FIRST_INSTANCE}..249")
-
-
 @dataclass
 class PairResult:
     ok: bool
@@ -200,17 +184,15 @@ class Pair:
         self.rerun = rerun
         self.companion_set = companion_set
         self.timeout = timeout
-        self.instance = _free_instance()
+        self.lease = allocate(FIRST_INSTANCE)  # given back by finish(), or by fly_pairs on a failure
+        self.instance = self.lease.instance
         self.report_path = workdir / f"companion-{self.instance}.json"
-        self.vehicle: Any = None
-        self.companion: subprocess.Popen[bytes] | None = None
+        self.vehicle: VehicleProcess | None = None
+        self.companion: CompanionProcess | None = None
         self.sampler: Sampler | None = None
         self._t0 = 0.0
-        self._log: Any = None
 
     def start(self) -> Pair:
-        from companion.sitl import VehicleProcess
-
         tag = f"{self.instance}"
         self.vehicle = VehicleProcess(
             self.instance,
@@ -221,7 +203,7 @@ class Pair:
         )
         self.vehicle.start()
         self.vehicle.wait_ready(20.0)
-        cmd = _bin("companion") + [
+        cmd = [
             "fly",
             "--mode",
             "motors",
@@ -241,32 +223,24 @@ class Pair:
             cmd += ["--set", s]
         cmd += list(self.companion_args)
         cmd += ["--rerun", "save", str(self.workdir / f"companion-{tag}.rrd")] if self.rerun else ["--rerun", "off"]
-        self._log = open(self.workdir / f"companion-{tag}.log", "wb")
         self._t0 = time.monotonic()
-        env = None if self.companion_env is None else {**os.environ, **self.companion_env}
-        self.companion = subprocess.Popen(
-            cmd, stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT, env=env
-        )
-        self.sampler = Sampler({"companion": self.companion.pid, "vehicle": self.vehicle.proc.pid}).start()
+        self.companion = CompanionProcess(
+            cmd, env=self.companion_env, log_path=self.workdir / f"companion-{tag}.log"
+        ).start()
+        self.sampler = Sampler({"companion": self.companion.pid, "vehicle": self.vehicle.pid}).start()
         return self
 
     def finish(self) -> PairResult:
-        assert self.companion is not None and self.sampler is not None
+        assert self.companion is not None and self.sampler is not None and self.vehicle is not None
         error = ""
         try:
             self.companion.wait(timeout=self.timeout)
         except subprocess.TimeoutExpired:
             error = f"companion did not finish within {self.timeout:g} s"
-            self.companion.terminate()
-            try:
-                self.companion.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self.companion.kill()
-                self.companion.wait()
+            self.companion.stop(timeout=5.0)
         wall = time.monotonic() - self._t0
         self.sampler.stop()
         self.vehicle.stop()
-        self._log.close()
         report: dict[str, Any] = {}
         if self.report_path.exists():
             try:
@@ -280,7 +254,7 @@ class Pair:
             error = f"flight failed: {report.get('error') or report.get('exit_code')}"
         for rrd in self.workdir.glob(f"companion-{self.instance}.rrd"):
             rrd.unlink()
-        _taken.discard(self.instance)
+        self.lease.release()
         return PairResult(not error, error, report, self.sampler.samples, wall, self.instance)
 
 
@@ -302,10 +276,11 @@ def fly_pairs(
 ) -> tuple[list[PairResult], float]:
     """``n`` pairs at once; results and the wall time from the first start to the last exit.
 
-    PX4's port plan overlaps for instances 40 apart (``14540+i == 14580+(i-40)``),
-    so another user's vehicle can take our companion's port between the check
-    and the bind: such a run is repeated on fresh instances (up to
-    :data:`PORT_RETRIES` times).
+    The instances are leased (their ports, including those instances 40 apart
+    share, are locked against every process that leases), but a program that
+    takes no lease (a vehicle or MAVSDK started by hand) can still bind one of
+    our ports between the check and the bind: such a run is repeated on fresh
+    instances (up to :data:`PORT_RETRIES` times).
     """
     for attempt in range(PORT_RETRIES + 1):
         results, wall = _fly_pairs_once(
@@ -345,16 +320,15 @@ def _fly_pairs_once(
     except BaseException as exc:
         for p in pairs:
             try:
-                if p.companion is not None and p.companion.poll() is None:
+                if p.companion is not None:
                     p.companion.kill()
-                    p.companion.wait()
                 if p.vehicle is not None:
                     p.vehicle.stop()
                 if p.sampler is not None:
                     p.sampler.stop()
             except Exception:
                 pass
-            _taken.discard(p.instance)
+            p.lease.release()
         if not isinstance(exc, RuntimeError):  # a vehicle that did not start: report it as a failed run
             raise
         empty = {"companion": Samples(), "vehicle": Samples()}
@@ -379,9 +353,7 @@ def sitl_available() -> str | None:
         if r.returncode != 0:
             tail = (r.stderr or r.stdout).decode(errors="replace").strip().splitlines()[-1:]
             return f"{name} --help exited {r.returncode}: {' '.join(tail)}"
-    try:
-        import psutil  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("psutil") is None:
         return "psutil not installed (pip install .[bench])"
     return None
 

@@ -3,8 +3,8 @@
 Modules:
 
 * :mod:`study.cases` -- the paper's simulations (section 5) as offline flights on paper-helix.
-* :mod:`study.batch_pid` -- the geometric PID (paper (7)-(8)) vectorised over N vehicles.
-* :mod:`study.sweeps` -- disturbance frequency, spin rate and large-angle sweeps.
+* :mod:`study.sweeps` -- disturbance frequency, spin rate and large-angle sweeps (with
+  ``companion.control.attitude.geometric_pid_batch``, the law vectorised over N vehicles).
 * :mod:`study.lyap` -- Lemma 1 and the Lyapunov derivative along a continuous-time run.
 * :mod:`study.integrators` -- RK4 for the rigid body and the torque-free integrator comparison.
 * :mod:`study.claims` -- the claims, their numbers and verdicts (pure functions of the metrics).

@@ -175,7 +175,9 @@ def seam_analysis(
         "n_spikes": len(spikes),
         "spike_threshold_Nm": spike_Nm,
         "tau_peak": float(tn.max()) if tn.size else math.nan,
-        "att_peak_after_start_deg": max((w["att_peak_deg"] for w in spikes), default=0.0),
-        "recovery_max_s": (None if any(r is None for r in recs) else max(recs, default=0.0)),
+        "att_peak_after_start_deg": max((float(w["att_peak_deg"] or 0.0) for w in spikes), default=0.0),
+        "recovery_max_s": (
+            None if any(r is None for r in recs) else max((r for r in recs if r is not None), default=0.0)
+        ),
         "final_att_deg": float(result.att_err_deg[-1]) if result.n else math.nan,
     }

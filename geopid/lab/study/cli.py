@@ -10,9 +10,9 @@ claim, every sentence generated from the numbers). Progress goes to stderr.
 ``--quick`` (CI) shortens the sweeps, the Lyapunov and integrator runs; the
 seven paper-helix cases are the same 30 s flights in both modes.
 
-Parts (``scripts/study``): the paper's cases (``cases``), Lemma 1 and ``dV/dt``
+Parts (``geopid.lab.study``): the paper's cases (``cases``), Lemma 1 and ``dV/dt``
 (``lyap``), the spin, large-angle and frequency sweeps (``sweeps``, on the batch
-plant where it fits, with the vectorised law of ``batch_pid``), the integrators
+plant where it fits, with the vectorised law ``companion.control.attitude.geometric_pid_batch``), the integrators
 (``integrators``), the claims (``claims``), the figures and the report.
 
 Exit status: 0 on success (whatever the verdicts), 2 on a bad option.
@@ -155,12 +155,13 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
     gains = sc.control.attitude_gains
     m: dict[str, Any] = {"schema_version": SCHEMA_VERSION}
     d_obj = make_disturbance(sc)
+    assert d_obj is not None  # paper-helix has its sinusoid
     tw = np.linspace(sc.duration - sc.metrics_window, sc.duration, 2001)
     m["disturbance"] = {
-        "mean_norm_window": float(np.mean([np.linalg.norm(d_obj(x)) for x in tw])),  # type: ignore[misc]
+        "mean_norm_window": float(np.mean([np.linalg.norm(d_obj(x)) for x in tw])),
         "bound": float(d_obj.bound),
         "omega": sc.disturbance.omega,
-    }  # type: ignore[union-attr]
+    }
 
     # 1. the paper's cases
     def _cases() -> dict[str, Any]:
@@ -190,7 +191,7 @@ def run_study(out: Path, quick: bool, stream: Any = None) -> dict[str, Any]:
     }
 
     # 2. Lemma 1 and the Lyapunov derivative
-    soft = type(
+    soft: Any = type(
         "Gains",
         (),
         {"K": SPIN_K, "k_P": SPIN_GAINS["soft"][0], "k_D": SPIN_GAINS["soft"][1], "k_I": SPIN_GAINS["soft"][2]},

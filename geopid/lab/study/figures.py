@@ -116,7 +116,7 @@ def fig_case(
     ax3.set_title("3D tracking (Fig. 3); vertical axis: up = -z (m)", fontsize=10)
     ax3.legend(fontsize=7, loc="upper left")
     t = res.t
-    panels = [
+    panels: list[tuple[str | None, Any, bool]] = [
         ("position error |b - b_d| (m), log (Fig. 4)", lambda r: _floor(r.pos_err), True),
         (
             "velocity error |v - v_d| (m/s), log (Fig. 5)",
@@ -146,7 +146,7 @@ def fig_case(
                 ax.legend(fontsize=7)
             if logy:
                 ax.set_yscale("log")
-            ax.set_title(ttl, fontsize=10)
+            ax.set_title(ttl or "", fontsize=10)
         ax.set_xlabel("t (s)")
         ax.grid(alpha=0.3)
     ax = fig.add_subplot(gs[1, 3])
@@ -434,11 +434,11 @@ def fig_large_angle(path: Path, la: dict[str, Any]) -> str:
     axs[0].set_title("regulation to R_d = I from rest (corrected variant)", fontsize=10)
     axs[0].legend(fontsize=7, ncol=2)
     axs[0].grid(alpha=0.3)
-    for v, mk, col in (("paper", "o", "C0"), ("corrected", "x", "C9")):
+    for v, mk, colour in (("paper", "o", "C0"), ("corrected", "x", "C9")):
         rows = la["settle_all"][v]
         xs = [a + (0.6 if v == "corrected" else -0.6) for s, a, i in rows if s is not None and i >= 3]
         ys = [s for s, a, i in rows if s is not None and i >= 3]
-        axs[1].scatter(xs, ys, marker=mk, s=12, color=col, alpha=0.6, label=f"{v}: random axes")
+        axs[1].scatter(xs, ys, marker=mk, s=12, color=colour, alpha=0.6, label=f"{v}: random axes")
         xp = [a + (0.6 if v == "corrected" else -0.6) for s, a, i in rows if s is not None and i < 3]
         yp = [s for s, a, i in rows if s is not None and i < 3]
         axs[1].scatter(

@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from companion.control.attitude import GeometricPID
 from companion.control.attitude import lyapunov as lyap
 from companion.control.attitude_reference import TumblingAttitude
-from geopid.so3 import exp, hat
+from geopid.so3 import angle, exp, hat
 
 Array = NDArray[np.float64]
 
@@ -132,7 +132,6 @@ def continuous_run(
         D = disturbance(t) if disturbance is not None else None
         vp = lyap.vdot_paper(w, F, gains.k_D, gains.k_I) + (lyap.disturbance_term(w, F, D) if D is not None else 0.0)
         vc = lyap.vdot_true(variant, Om, w, F, J, gains.k_D, gains.k_I, D=D)
-        cosang = max(-1.0, min(1.0, 0.5 * (np.trace(Q) - 1.0)))
         rows.append(
             (
                 t,
@@ -140,7 +139,7 @@ def continuous_run(
                 vp,
                 vc,
                 lyap.dropped_term(Om, w, F, J),
-                math.degrees(math.acos(cosang)),
+                math.degrees(angle(Q)),
                 lyap.attitude_potential(Q, gains.K),
                 float(w @ lyap.s_k(Q, gains.K)),
             )

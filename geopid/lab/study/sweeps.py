@@ -14,8 +14,8 @@ r"""Sweeps beyond the paper: disturbance frequency, spin rate, large initial att
   and Lemma 1: the critical points of ``<K, I - Q>`` are ``I`` and the three
   rotations by pi about ``e_i``).
 
-All batch runs use :class:`study.batch_pid.BatchGeometricPID` (the vectorised
-paper law (7)-(8)), the torque applied directly (``step_wrench``), thrust =
+All batch runs use :class:`companion.control.attitude.geometric_pid_batch.BatchGeometricPID`
+(the vectorised paper law (7)-(8)), the torque applied directly (``step_wrench``), thrust =
 weight (the translation is irrelevant; no ground), control at every physics step.
 """
 
@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from companion.control.attitude.geometric_pid_batch import BatchGeometricPID
 from companion.control.attitude_reference import TumblingAttitude
-from geopid.lab.study.batch_pid import BatchGeometricPID
-from geopid.so3 import exp, exp_batch
+from geopid.so3 import angle_batch, exp, exp_batch
 from mixer import Airframe
 from sim_bridge.plant.batch import BatchQuadrotor, BatchState
 
@@ -99,18 +99,12 @@ class BatchRun:
 
     t: Array
     err_deg: Array
-    lost: Array
+    lost: NDArray[np.bool_]
     settle_time: Array
     max_last: Array
     final_deg: Array
     wall: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
-
-
-def _angle_deg(Q: Array) -> Array:
-    tr = np.clip(0.5 * (Q[:, 0, 0] + Q[:, 1, 1] + Q[:, 2, 2] - 1.0), -1.0, 1.0)
-    sv = 0.5 * np.stack((Q[:, 2, 1] - Q[:, 1, 2], Q[:, 0, 2] - Q[:, 2, 0], Q[:, 1, 0] - Q[:, 0, 1]), axis=1)
-    return np.degrees(np.arctan2(np.linalg.norm(sv, axis=1), tr))
 
 
 def simulate_attitude_batch(
@@ -155,7 +149,7 @@ def simulate_attitude_batch(
         t = k * h
         Rd, Od, dOd = reference(t)
         Q = np.einsum("nki,nkj->nij", Rd, s.R)
-        err = np.where(alive, _angle_deg(Q), 180.0)
+        err = np.where(alive, np.degrees(angle_batch(Q)), 180.0)
         above = err >= settle_deg
         last_above = np.where(above, t, last_above)
         ever_below |= ~above
@@ -241,7 +235,9 @@ SPIN_GAINS = {"scenario": (8.0, 2.5, 0.5), "soft": (1.0, 0.4, 0.2)}
 SPIN_K = (0.9, 1.0, 1.1)
 #: Tracking is lost when the attitude error over the last 2 s exceeds this (deg) or the vehicle is lost.
 SPIN_LOST_DEG = 5.0
-SPIN_TEMPLATE = dict(spin_axis=(0.3, 0.2, 1.0), nod_axis=(1.0, 0.0, 0.0), nod_amplitude=0.5, nod_rate=1.5)
+SPIN_TEMPLATE: dict[str, Any] = dict(
+    spin_axis=(0.3, 0.2, 1.0), nod_axis=(1.0, 0.0, 0.0), nod_amplitude=0.5, nod_rate=1.5
+)
 SPIN_INITIAL_AXIS = (1.0, -2.0, 0.5)
 SPIN_INITIAL_DEG = 10.0
 

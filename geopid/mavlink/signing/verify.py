@@ -39,14 +39,17 @@ import time
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import common as M
+
 from geopid.mavlink.signing.keys import SigningKey, timestamp_now
 
-MAVLINK2_MAGIC = 0xFD
-MAVLINK1_MAGIC = 0xFE
-IFLAG_SIGNED = 0x01
-SIGNATURE_LEN = 13
-HEADER_LEN = 10
-MSG_ID_RADIO_STATUS = 109
+# Frame layout (pymavlink's generated dialect: the MAVLink 2 protocol constants).
+MAVLINK2_MAGIC: int = M.PROTOCOL_MARKER_V2
+MAVLINK1_MAGIC: int = M.PROTOCOL_MARKER_V1
+IFLAG_SIGNED: int = M.MAVLINK_IFLAG_SIGNED
+SIGNATURE_LEN: int = M.MAVLINK_SIGNATURE_BLOCK_LEN  # link id (1) + timestamp (6) + signature (6)
+HEADER_LEN: int = M.HEADER_LEN_V2
+MSG_ID_RADIO_STATUS: int = M.MAVLINK_MSG_ID_RADIO_STATUS
 NEW_STREAM_WINDOW = 60 * 100_000  # 60 s in 10 us units (MAVLink; pymavlink's 6000 * 1000)
 DEFAULT_ALLOW_UNSIGNED = frozenset({MSG_ID_RADIO_STATUS})
 
@@ -196,7 +199,7 @@ class Verifier:
         return Verdict.ACCEPTED, info
 
 
-def configure_sender(mav: object, key: SigningKey, link_id: int, wall: float | None = None) -> None:
+def configure_sender(mav: M.MAVLink, key: SigningKey, link_id: int, wall: float | None = None) -> None:
     """Make a pymavlink ``MAVLink`` object sign what it packs (``mav.signing``, as ``mavutil.setup_signing``).
 
     The initial timestamp is the wall clock (or a PX4 key file's, if later);
@@ -204,7 +207,7 @@ def configure_sender(mav: object, key: SigningKey, link_id: int, wall: float | N
     a :class:`Verifier`: ``allow_unsigned_callback`` accepts everything so that
     pymavlink never drops a frame on its own (module docstring).
     """
-    s = mav.signing  # type: ignore[attr-defined]
+    s = mav.signing
     s.secret_key = key.secret
     s.link_id = int(link_id) & 0xFF
     s.timestamp = max(timestamp_now(wall), key.timestamp + 1)
@@ -212,14 +215,14 @@ def configure_sender(mav: object, key: SigningKey, link_id: int, wall: float | N
     s.allow_unsigned_callback = lambda _mav, _msg_id: True
 
 
-def refresh_timestamp(mav: object, wall: float | None = None) -> None:
+def refresh_timestamp(mav: M.MAVLink, wall: float | None = None) -> None:
     """Move a sender's signing timestamp up to the wall clock (call before packing).
 
     pymavlink only adds 1 per packet, so a long-running sender that sends little
     falls behind real time; once more than a minute behind, a receiver that
     (re)starts takes its stream for a stale replay and refuses it for good.
     """
-    s = mav.signing  # type: ignore[attr-defined]
+    s = mav.signing
     now = timestamp_now(wall)
     if now > s.timestamp:
         s.timestamp = now

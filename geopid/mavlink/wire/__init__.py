@@ -2,7 +2,7 @@
 
 Like :mod:`geopid.mavlink.signing`, this package knows only the MAVLink 2 frame and pymavlink's
 message classes; it imports neither ``companion`` nor ``sim_bridge``
-(docs/CONTRACTS.md, "Packages").
+(docs/ARCHITECTURE.md section 1).
 
 * :class:`FastDecoder` / :func:`decode_frame`: one hot message type decoded from a
   raw MAVLink 2 frame with one precompiled ``struct``, CRC (with CRC_EXTRA)

@@ -35,7 +35,7 @@ those: the Verifier is the only signing gate.)
 The message object is the one pymavlink's ``decode`` builds: same class, same
 field values and types (array fields as lists), ``get_msgbuf()``, ``get_payload()``
 (pymavlink's slice from byte 6), ``get_crc()``, ``get_header()`` and
-``get_srcSystem()``/``get_srcComponent()``/``get_seq()`` (``tests/test_mavwire.py``
+``get_srcSystem()``/``get_srcComponent()``/``get_seq()`` (``tests/geopid/mavlink/test_mavwire.py``
 compares them field by field over random values). Types with ``char`` fields
 (STATUSTEXT, PARAM_*) are refused: pymavlink strips their NULs and they are not
 per-tick messages.
@@ -48,21 +48,23 @@ frame takes pymavlink's path.
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from operator import itemgetter
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-MAGIC_V2 = 0xFD  # MAVLink 2 start byte (pymavlink PROTOCOL_MARKER_V2)
-HEADER_LEN = 10  # bytes before the payload: magic, len, incompat, compat, seq, sysid, compid, msgid (3)
+MAGIC_V2: int = mavlink2.PROTOCOL_MARKER_V2  # MAVLink 2 start byte (0xFD)
+HEADER_LEN: int = (
+    mavlink2.HEADER_LEN_V2
+)  # bytes before the payload: magic, len, incompat, compat, seq, sysid, compid, msgid (3)
 CRC_LEN = 2
-SIGNATURE_LEN = 13  # link id (1) + timestamp (6) + signature (6), after the CRC of a signed frame
+SIGNATURE_LEN: int = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # link id (1) + timestamp (6) + signature (6), after the CRC
 IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
 _NOT_SIGNED_FLAGS = 0xFF & ~IFLAG_SIGNED
 
 _CRC = struct.Struct("<H")
 # pymavlink's C CRC-16/MCRF4XX (package fastcrc), the same function pymavlink's x25crc uses when present.
-_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
+_MCRF4XX: Callable[[bytes, int], int] | None = getattr(mavlink2, "mcrf4xx", None)
 AVAILABLE: bool = _MCRF4XX is not None
 
 MessageType = type[mavlink2.MAVLink_message]
@@ -84,13 +86,17 @@ class FastDecoder:
 
     Raises:
         ValueError: ``cls`` has ``char`` fields (left to pymavlink, module docstring).
+        RuntimeError: pymavlink has no C CRC here (:data:`AVAILABLE` is False).
     """
 
-    __slots__ = ("_fields", "_reorder", "_unpack", "cls", "crc_extra", "msg_id", "size")
+    __slots__ = ("_crc16", "_fields", "_reorder", "_unpack", "cls", "crc_extra", "msg_id", "size")
 
     def __init__(self, cls: MessageType) -> None:
         if any(t == "char" for t in getattr(cls, "fieldtypes", ())):
             raise ValueError(f"{cls.msgname}: char fields are left to pymavlink")
+        if _MCRF4XX is None:
+            raise RuntimeError("pymavlink's C CRC (fastcrc) is not installed: nothing to decode fast with")
+        self._crc16 = _MCRF4XX
         self.cls = cls
         self.msg_id: int = cls.id
         self.crc_extra = bytes((cls.crc_extra,))
@@ -112,7 +118,7 @@ class FastDecoder:
         when it is wrong (the caller then lets pymavlink count the bad frame).
         """
         end = HEADER_LEN + plen
-        if _MCRF4XX(frame[1:end] + self.crc_extra, 0xFFFF) != frame[end] | (frame[end + 1] << 8):  # type: ignore[misc]
+        if self._crc16(frame[1:end] + self.crc_extra, 0xFFFF) != frame[end] | (frame[end + 1] << 8):
             return None
         size = self.size
         payload = frame[HEADER_LEN:end]

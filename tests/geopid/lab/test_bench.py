@@ -17,12 +17,12 @@ from pathlib import Path
 
 import pytest
 
+from geopid.lab.bench.core import ROTORPY_MISSING, ROW_KEYS
+from geopid.lab.bench.names import all_expected
+
 ROOT = Path(__file__).resolve().parents[3]
 BENCH = ROOT / "scripts" / "bench.py"
 
-sys.path.insert(0, str(ROOT / "scripts"))
-from geopid.lab.bench.core import ROTORPY_MISSING, ROW_KEYS  # noqa: E402
-from geopid.lab.bench.names import all_expected  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.sitl]
 

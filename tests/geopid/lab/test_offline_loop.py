@@ -294,3 +294,18 @@ def test_cli_subprocess_no_traceback() -> None:
     )
     assert p.returncode == 2 and "plant.integrator" in p.stderr and "'lgvi'" in p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_analytic_omega_d_tracks_the_tilt_limited_attitude() -> None:
+    """With ``reference.omega_d = "analytic"`` the law tracks the position loop's tilt-limited ``R_d``.
+
+    One composition (``ControlStack``) serves the companion and this loop; before it, this loop
+    gave the law the unlimited attitude of the flat-output reference while the companion flew the
+    limited one (docs/design_notes.md, "The offline closed loop").
+    """
+    limit = 8.0
+    ov = ["reference.omega_d=analytic", f"control.position_gains.max_tilt_deg={limit}", "duration=6"]
+    res = run_flight(load_scenario("step", ov))
+    tilt = np.degrees(np.arccos(np.clip(res.R_d[:, 2, 2], -1.0, 1.0)))
+    assert res.position_saturated.any(), "the tilt limit must act for this test to mean anything"
+    assert tilt.max() <= limit + 1e-6

@@ -9,8 +9,9 @@ The study is run once (module fixture) into a temporary directory. Then:
 * the verdicts follow the numbers: changing a number flips the verdict and the
   rendered report's wording (so nothing is typed);
 * the PNGs exist, are valid images of a sensible size and are shown in the report;
-* the study's own pieces: the vectorised geometric PID equals the scalar law
-  (``companion.control.attitude.GeometricPID``) and flies the batch plant as the
+* the study's own pieces: the vectorised geometric PID
+  (``companion.control.attitude.geometric_pid_batch``, tested equal to the scalar law in
+  ``tests/companion/test_geometric_pid_batch.py``) flies the batch plant as the
   scalar law flies the single plant; the batch tumbling reference equals
   ``TumblingAttitude``; the study's RK4 is fourth order.
 """
@@ -30,16 +31,16 @@ from typing import Any
 import numpy as np
 import pytest
 
+from companion.control.attitude import GeometricPID
+from companion.control.attitude_reference import TumblingAttitude
+from geopid.scenario import load_scenario
+from geopid.so3 import exp
+from mixer.airframe import default_airframe
+from sim_bridge.plant import Quadrotor
+from sim_bridge.plant.batch import BatchQuadrotor, BatchState
+
 ROOT = Path(__file__).resolve().parents[3]
 SCRIPT = ROOT / "scripts" / "paper_study.py"
-
-from companion.control.attitude import AttitudeReference, GeometricPID  # noqa: E402
-from companion.control.attitude_reference import TumblingAttitude  # noqa: E402
-from geopid.scenario import load_scenario  # noqa: E402
-from geopid.so3 import exp  # noqa: E402
-from mixer.airframe import default_airframe  # noqa: E402
-from sim_bridge.plant import Quadrotor  # noqa: E402
-from sim_bridge.plant.batch import BatchQuadrotor, BatchState  # noqa: E402
 
 CASE_NAMES = (
     "pid_dist",
@@ -295,30 +296,9 @@ AF = default_airframe()
 G = load_scenario("paper-helix").control.attitude_gains
 
 
-def test_batch_pid_equals_scalar_law() -> None:
-    """BatchGeometricPID (vectorised (7)-(8)) == GeometricPID.update, both variants, PID and PD, 20 steps."""
-    from geopid.lab.study.batch_pid import BatchGeometricPID
-
-    rng = np.random.default_rng(7)
-    n = 8
-    variants = ["paper", "corrected"] * 4
-    k_i = np.array([0.5, 0.5, 0.0, 0.0, 0.2, 0.2, 1.0, 1.0])
-    batch = BatchGeometricPID(AF.inertia, n, G.K, G.k_P, G.k_D + 1.0, k_i, [v == "corrected" for v in variants])
-    scal = [GeometricPID(AF.inertia, G.K, G.k_P, G.k_D + 1.0, k_i[i], variant=variants[i]) for i in range(n)]
-    for _ in range(20):
-        R = np.stack([exp(rng.normal(size=3) * 1.5) for _ in range(n)])
-        Rd = np.stack([exp(rng.normal(size=3) * 1.5) for _ in range(n)])
-        W, Od, dOd = rng.normal(size=(n, 3)) * 4, rng.normal(size=(n, 3)) * 4, rng.normal(size=(n, 3))
-        tb = batch.update(R, W, Rd, Od, dOd, 0.01)
-        ts = np.stack([scal[i].update(R[i], W[i], AttitudeReference(Rd[i], Od[i], dOd[i]), 0.01) for i in range(n)])
-        assert np.allclose(tb, ts, rtol=0, atol=1e-12)
-        assert np.allclose(batch.F_I, np.stack([s.F_I for s in scal]), rtol=0, atol=1e-12)
-    assert np.abs(batch.F_I[:4:2]).max() > 0 and np.abs(batch.F_I[2:4]).max() == 0.0  # PD keeps F_I = 0
-
-
 def test_batch_closed_loop_matches_scalar_closed_loop() -> None:
     """The sweeps' loop (batch plant + batch law) == the single plant + scalar law, vehicle by vehicle."""
-    from geopid.lab.study.batch_pid import BatchGeometricPID
+    from companion.control.attitude.geometric_pid_batch import BatchGeometricPID
     from geopid.lab.study.sweeps import BatchTumbling
 
     tmpl = TumblingAttitude((0.3, 0.2, 1.0), 1.0, (1.0, 0.0, 0.0), 0.5, 1.5)

@@ -339,7 +339,8 @@ def _stack_outputs(stack: ControlStack, sc, states, ref):
         ['control.attitude="geometric_pd"'],
     ],
 )
-def test_control_stack_fast_path_equals_the_generic_path(overrides: list[str]) -> None:
+@pytest.mark.parametrize("mode", [OutputMode.MOTORS, OutputMode.WRENCH])
+def test_control_stack_fast_path_equals_the_generic_path(overrides: list[str], mode: OutputMode) -> None:
     sc = load_scenario("paper-helix", overrides)
     af = default_airframe()
     ref = make_reference(sc.reference)
@@ -359,16 +360,29 @@ def test_control_stack_fast_path_equals_the_generic_path(overrides: list[str]) -
                 0.0,
             )
         )
-    fast = ControlStack(sc, af, OutputMode.MOTORS, 0.004)
-    slow = ControlStack(sc, af, OutputMode.MOTORS, 0.004)
-    assert fast._fast
-    slow._fast = False  # the generic path: the public module calls
+    fast = ControlStack(sc, af, mode, 0.004)
+    slow = ControlStack(sc, af, mode, 0.004, fast_path=False)  # the generic path: the public module calls
+    assert fast._fast and not slow._fast
     a, b = _stack_outputs(fast, sc, states, ref), _stack_outputs(slow, sc, states, ref)
     sats = set()
     for x, y in zip(a, b):
-        assert np.array_equal(x.setpoint.commands, y.setpoint.commands)
-        assert x.thrust_n == y.thrust_n and x.saturated == y.saturated
-        for fld in ("torque", "torque_demand", "R_d", "Omega_d", "position_error", "position_d", "integrator"):
+        assert type(x.setpoint) is type(y.setpoint) and np.array_equal(x.setpoint.values(), y.setpoint.values())
+        assert x.thrust_n == y.thrust_n and x.thrust_demand == y.thrust_demand
+        assert (x.saturated, x.position_saturated, x.actuator_saturated) == (
+            y.saturated,
+            y.position_saturated,
+            y.actuator_saturated,
+        )
+        for fld in (
+            "torque",
+            "torque_demand",
+            "R_d",
+            "Omega_d",
+            "dOmega_d",
+            "position_error",
+            "position_d",
+            "integrator",
+        ):
             assert np.array_equal(getattr(x, fld), getattr(y, fld)), fld
         # the errors: the PID's plain-float Q = R_d^T R against numpy's product (FMA): last bits only
         assert x.attitude_error == pytest.approx(y.attitude_error, abs=1e-11)

@@ -36,6 +36,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from geopid.mavlink import px4_modes
 from geopid.mavlink import signing as mavsign
 from geopid.mavlink.signing import KeyFileError, Verdict, Verifier, configure_sender, load_key, parse_key
 from tests.helpers.vehicle import REPO, SimBridge, command, env, reserve_instance
@@ -313,7 +314,7 @@ def test_companion_link_drops_what_the_vehicle_did_not_sign(tmp_path: Path) -> N
                 s.settimeout(2.0)
             dst = ("127.0.0.1", 14540 + i)
             vmav = _sender(key, sysid=i + 1, compid=1, wall=time.time())
-            hb = M.MAVLink_heartbeat_message(2, 12, 129, 6 << 16, 4, 3)
+            hb = M.MAVLink_heartbeat_message(2, 12, 129, px4_modes.encode_custom_mode(px4_modes.MAIN_OFFBOARD), 4, 3)
             # a stranger speaks first (unsigned): not the vehicle, not a destination
             stranger.sendto(_frame(M.MAVLink(None, i + 1, 1), hb), dst)
             deadline = time.monotonic() + 10

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -93,8 +94,9 @@ def test_torque_scale_px4_matches_hand_derivation_for_quad_x(airframe):
     b = effectiveness_matrix(airframe)
     dt = np.linalg.pinv(b) @ np.concatenate((torque_scale(airframe, "px4") * (1.0, 0.0, 0.0), np.zeros(3)))
     np.testing.assert_allclose(np.abs(dt), 1.0 / math.sqrt(2.0), rtol=1e-6)
+    bogus: Any = "bogus"  # not one of the Literal names: the run-time check must refuse it
     with pytest.raises(ValueError):
-        torque_scale(airframe, "bogus")  # type: ignore[arg-type]
+        torque_scale(airframe, bogus)
 
 
 def test_torque_mapping_round_trip(airframe):

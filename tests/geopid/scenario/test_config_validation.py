@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers.vehicle import REPO, command, env
+from tests.helpers.vehicle import REPO, command, env, reserve_instance
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -119,12 +119,17 @@ def _companion() -> list[str]:
 def _run(prog: str, args: list[str], d: Path) -> subprocess.CompletedProcess[str]:
     argv = [a.replace("{d}", str(d)) for a in args]
     if prog == SIM:
-        # instance 249 and a tiny --duration: should a bad value slip through, the run ends at once
-        extra = [] if "--instance" in args else ["--instance", "249", "--duration", "0.01"]
-        cmd = [*command(), *extra, *argv]
+        if "--instance" in args:
+            return _call([*command(), *argv])
+        # a leased instance and a tiny --duration: should a bad value slip through, the run ends at once
+        with reserve_instance() as i:
+            return _call([*command(), "--instance", str(i), "--duration", "0.01", *argv])
     else:
         extra = ["--connect-timeout", "0.5"] if argv[0] == "fly" and "--connect-timeout" not in argv else []
-        cmd = [*_companion(), *argv, *extra]
+        return _call([*_companion(), *argv, *extra])
+
+
+def _call(cmd: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         cmd, cwd=REPO, env=env(), capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL
     )

@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 
 from geopid.scenario import (
-    ATTITUDE_KINDS,
     ScenarioError,
     apply_overrides,
     list_scenarios,
@@ -143,7 +142,8 @@ def test_unknown_key_did_you_mean_names_the_section(override: str, needle: str) 
     "override, needles",
     [
         ('plant.integrator="lgv"', ["plant.integrator", "'paper'", "'lgvi'", "did you mean 'lgvi'"]),
-        ("control.attitude=pid", ["control.attitude", *(repr(k) for k in ATTITUDE_KINDS)]),
+        ('control.attitude="Geometric PID"', ["control.attitude", "a name"]),
+        ("control.attitude=3", ["control.attitude", "a name"]),
         ("plant.actuation=motor", ["plant.actuation", "'wrench'", "'motors'"]),
         ("disturbance.kind=sine", ["disturbance.kind", "'none'", "'sinusoid'"]),
         ("reference.omega_d=fd", ["reference.omega_d", "'finite_difference'", "'analytic'"]),
@@ -169,6 +169,21 @@ def test_wrong_type_or_range_names_key_and_allowed(override: str, needles: list[
         load_scenario("paper-helix", [override])
     for n in needles:
         assert n in str(info.value), (n, str(info.value))
+
+
+def test_attitude_law_is_a_name_checked_by_the_registry() -> None:
+    """geopid.scenario does not import companion: it checks the name's form; the law registry its value."""
+    from companion.control.attitude.registry import CONTROLLER_NAMES, check_control
+
+    sc = load_scenario("paper-helix", ["control.attitude=geometric_pdd"])
+    assert sc.control.attitude == "geometric_pdd"
+    with pytest.raises(ScenarioError) as info:
+        check_control(sc.control)
+    msg = str(info.value)
+    assert "\n" not in msg and "control.attitude" in msg and "did you mean 'geometric_pd'" in msg
+    assert all(repr(k) in msg for k in CONTROLLER_NAMES)
+    for name in CONTROLLER_NAMES:
+        assert check_control(load_scenario("paper-helix", [f"control.attitude={name}"]).control).name == name
 
 
 def test_gain_condition_theorem_1() -> None:

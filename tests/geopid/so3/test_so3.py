@@ -344,6 +344,27 @@ def test_batch_forms_agree_with_scalar(seed: int) -> None:
     back = so3.matrix_from_quat_batch(q)
     np.testing.assert_allclose(back.reshape(-1, 3, 3), [so3.matrix_from_quat(v) for v in q.reshape(-1, 4)], atol=1e-15)
     np.testing.assert_allclose(back, r, atol=1e-12)
+    ang = so3.angle_batch(r)
+    assert ang.shape == (4, 5)
+    scalar = [so3.angle(m) for m in r.reshape(-1, 3, 3)]
+    np.testing.assert_allclose(ang.reshape(-1), scalar, rtol=1e-15, atol=1e-300)  # np.arctan2 vs math.atan2: 1 ulp
+    np.testing.assert_allclose(ang, np.linalg.norm(x, axis=-1), atol=1e-7)
+
+
+def test_angle_is_one_formula() -> None:
+    """angle, angle_entries and angle_batch: the atan2 form, clipped cosine, on every shape."""
+    rng = np.random.default_rng(5)
+    rs = [so3.exp(rng.normal(size=3) * s) for s in np.geomspace(1e-9, math.pi, 500)]
+    for r in rs:
+        assert so3.angle(r) == so3.angle_entries(*r.ravel().tolist())  # bit for bit
+    stack = np.stack(rs)
+    flat = so3.angle_batch(stack)
+    # the leading axes do not change a bit (elementwise, no reductions)
+    np.testing.assert_array_equal(so3.angle_batch(stack.reshape(20, 25, 3, 3)).reshape(-1), flat)
+    np.testing.assert_array_equal([so3.angle_batch(m) for m in stack], flat)
+    assert so3.angle(np.eye(3)) == 0.0 and so3.angle_batch(np.eye(3)) == 0.0
+    assert so3.angle(np.eye(3) * (1 + 1e-15)) == 0.0  # rounding past cos = 1 is clipped
+    assert so3.angle(np.diag([1.0, -1.0, -1.0])) == pytest.approx(math.pi, abs=1e-15)
 
 
 def test_batch_forms_accept_empty_and_single() -> None:

@@ -23,7 +23,6 @@ import math
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +38,7 @@ from tests.helpers.rerun import (
     events,
     read_rrd,
     rrd_verify,
+    wait_for_text,
 )
 
 pytestmark = pytest.mark.sitl
@@ -66,23 +66,12 @@ CONTROL_SERIES = (
 VEHICLE_SERIES = (E.PLOT_BODY_RATE, E.PLOT_VELOCITY, E.PLOT_MOTOR_ACTUAL)
 
 
-# --- reading recordings back: _helpers_rerun (test_demo.py imports them from here) ---------------------
+# --- reading recordings back (the shared readers are in tests.helpers.rerun) ---------------------------
 
 
 def pose_bins(t: np.ndarray) -> int:
     """How many poses the recorder keeps of samples at times ``t``: one per 1/30 s bin."""
     return len(np.unique(np.floor(np.asarray(t) * POSE_HZ + 1e-9)))
-
-
-def wait_for_text(path: Path, text: str, proc: subprocess.Popen, timeout: float = 240.0) -> None:
-    """Wait until ``text`` appears in the file ``path`` (a child's stderr); fail if the child ends first."""
-    deadline = time.monotonic() + timeout
-    while text not in path.read_text(errors="replace"):
-        if proc.poll() is not None:
-            raise AssertionError(f"exited ({proc.returncode}) before {text!r}:\n{path.read_text()[-3000:]}")
-        if time.monotonic() > deadline:
-            raise AssertionError(f"no {text!r} within {timeout:g} s:\n{path.read_text()[-3000:]}")
-        time.sleep(0.05)
 
 
 # --- the flight ------------------------------------------------------------------------------

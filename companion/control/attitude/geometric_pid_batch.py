@@ -2,9 +2,12 @@ r"""The geometric PID of the paper, vectorised over N vehicles (for the batch pl
 
 The scalar law is :class:`companion.control.attitude.geometric_pid.GeometricPID`
 (``_law`` / ``update``); this is the same arithmetic on arrays with a leading
-axis N, so a sweep of hundreds of vehicles runs as one numpy step. Each vehicle
-may have its own gains and its own variant; ``J`` is shared. Checked against
-the scalar law in ``tests/test_paper_study.py`` (to round-off).
+axis N (as ``sim_bridge.plant.batch`` is the scalar plant's), so a sweep of hundreds
+of vehicles runs as one numpy step. Each vehicle may have its own gains and its own
+variant; ``J`` is shared. The gains are checked by the scalar law's own
+:func:`~companion.control.attitude.geometric_pid.validate_attitude_gains` (the scenario
+loader's rules). Checked against the scalar law in
+``tests/companion/test_geometric_pid_batch.py`` (to round-off, ~1e-12).
 
 Per vehicle (paper numbering of the LaTeX source)::
 
@@ -32,6 +35,10 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from companion.control.attitude.base import inertia_of
+from companion.control.attitude.geometric_pid import validate_attitude_gains
+from companion.control.attitude_reference import AttitudeReference
 
 Array = NDArray[np.float64]
 
@@ -69,7 +76,8 @@ class BatchGeometricPID:
 
     Raises:
         ValueError: shapes, non-finite values, or gains violating the paper's
-            conditions (``k_P > 0``, ``k_I >= 0``, ``k_D > k_I``, ``K`` distinct positive).
+            conditions (``k_P > 0``, ``k_I >= 0``, ``k_D > k_I``, ``K`` distinct positive:
+            :func:`validate_attitude_gains`, its message prefixed by the first vehicle's index).
     """
 
     def __init__(
@@ -85,11 +93,7 @@ class BatchGeometricPID:
         if isinstance(n, bool) or int(n) != n or n < 1:
             raise ValueError(f"n: expected a vehicle count >= 1, got {n!r}")
         self.n = int(n)
-        j = np.asarray(J, dtype=float)
-        if j.shape == (3,):
-            j = np.diag(j)
-        if j.shape != (3, 3) or not np.all(np.isfinite(j)):
-            raise ValueError(f"J: expected (3, 3) or (3,) kg m^2, got shape {j.shape}")
+        j = inertia_of(J)
         self.J = j
         self.J_inv = np.linalg.inv(j)
         self.K = _per_vehicle(K, self.n, 3, "K")
@@ -97,13 +101,14 @@ class BatchGeometricPID:
         self.k_D = _per_vehicle(k_D, self.n, None, "k_D")
         self.k_I = _per_vehicle(k_I, self.n, None, "k_I")
         self.corrected = np.broadcast_to(np.asarray(corrected, dtype=bool), (self.n,)).copy()
-        if np.any(self.k_P <= 0) or np.any(self.k_I < 0) or np.any(self.k_D <= self.k_I):
-            raise ValueError(
-                "gains: need k_P > 0, k_I >= 0 and k_D > k_I (paper Theorem 1: k_D = k_I + k_DI, k_DI > 0)"
-            )
-        k = self.K
-        if np.any(k <= 0) or np.any(k[:, 0] == k[:, 1]) or np.any(k[:, 1] == k[:, 2]) or np.any(k[:, 0] == k[:, 2]):
-            raise ValueError("K: need three distinct positive weights per vehicle (paper Lemma 1)")
+        # The scalar law's checks, once per distinct gain set (a sweep has few).
+        rows = np.column_stack((self.K, self.k_P, self.k_D, self.k_I))
+        _, first = np.unique(rows, axis=0, return_index=True)
+        for i in sorted(first.tolist()):
+            try:
+                validate_attitude_gains(self.K[i], self.k_P[i], self.k_D[i], self.k_I[i])
+            except ValueError as exc:
+                raise type(exc)(f"vehicle {i}: {exc}") from None
         self.F_I = np.zeros((self.n, 3))
 
     def reset(self) -> None:
@@ -152,10 +157,10 @@ class BatchGeometricPID:
         return tau
 
 
-def stack_references(refs: Sequence[object]) -> tuple[Array, Array, Array]:
+def stack_references(refs: Sequence[AttitudeReference]) -> tuple[Array, Array, Array]:
     """``(R_d (N, 3, 3), Omega_d (N, 3), dOmega_d (N, 3))`` from N ``AttitudeReference`` values."""
     return (
         np.stack([r.R_d for r in refs]),
-        np.stack([r.Omega_d for r in refs]),  # type: ignore[attr-defined]
+        np.stack([r.Omega_d for r in refs]),
         np.stack([r.dOmega_d for r in refs]),
-    )  # type: ignore[attr-defined]
+    )

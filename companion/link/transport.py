@@ -1,0 +1,289 @@
+"""Bytes in and out: our own UDP socket, or pymavlink's ``mavutil`` for TCP and serial ports.
+
+URL forms: :mod:`companion.urls`. What each transport does:
+
+* ``udpin://HOST:PORT`` (:class:`UdpTransport`, listening): one socket bound to HOST:PORT
+  *without* ``SO_REUSEADDR`` (a second listener on the port would otherwise bind silently and
+  steal half the packets), read one datagram at a time: each datagram is parsed on its own, as
+  the vehicle's link does, so the remains of a truncated or corrupt frame never swallow the
+  start of the next datagram (a lost ODOMETRY each time);
+* ``udpout://HOST:PORT`` (:class:`UdpTransport`, sending): an unbound socket that sends to
+  HOST:PORT (resolved once, at open) and reads whatever comes back to it;
+* ``tcpout://``, ``tcpin://``, ``serial://`` (:class:`StreamTransport`): a byte stream through
+  pymavlink's public ``mavutil.mavlink_connection`` (``recv``/``write``/``select``/``close``);
+  its bytes are parsed by our parser as one stream.
+
+Destinations of a ``udpin`` link (C5). A listening socket could answer everyone who ever sent
+it a datagram (pymavlink's ``mavudp`` does). We send set-points, commands and everything else
+only to the vehicle's address, :attr:`UdpTransport.vehicle_address`: the source of the datagrams
+that carry the vehicle's own frames (the dispatch says so through :meth:`UdpTransport.heard_vehicle`).
+It moves only when the current one has been silent for :data:`VEHICLE_ADDRESS_SWITCH_S` (a restarted
+vehicle, a proxy). Our HEARTBEAT alone also goes to at most :data:`MAX_HEARTBEAT_PEERS` other recent
+senders (forgotten after :data:`PEER_EXPIRY_S` of silence), so that a GCS or a test port sees a live
+companion; a stranger gets at most one small datagram a second, however much it sends. With signing
+on, a sender becomes a peer only once a correctly signed frame came from it
+(:meth:`UdpTransport.trust_source`, called by the signing gate).
+
+Threads: :meth:`read` from the reader only; :meth:`write` from any thread (the sender holds a lock).
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import math
+import select
+import socket
+import threading
+import time
+from typing import Any
+
+from companion.link.common import LinkError
+from companion.urls import LinkUrl
+
+VEHICLE_ADDRESS_SWITCH_S = 1.0  # the vehicle's address moves only after this long without its frames (s)
+MAX_HEARTBEAT_PEERS = 4  # other senders that get our HEARTBEAT
+PEER_EXPIRY_S = 5.0  # a peer silent this long gets nothing more (s)
+
+UDP_MAX_DATAGRAM = 65535
+STREAM_READ = 4096  # bytes asked of a stream transport per read
+_QUIET_ERRNOS = (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED)
+
+
+def _listen_error(url: LinkUrl, exc: OSError) -> LinkError:
+    """The one-line error for a local address we cannot bind."""
+    if isinstance(exc, socket.gaierror):
+        return LinkError(f"{url}: cannot resolve host {url.host!r}")
+    if exc.errno == errno.EADDRINUSE:
+        return LinkError(
+            f"{url}: port {url.port} is already in use (another companion, MAVSDK or a GCS listening there?)"
+        )
+    if exc.errno == errno.EADDRNOTAVAIL:
+        return LinkError(f"{url}: {url.host} is not an address of this machine")
+    return LinkError(f"{url}: cannot listen there: {exc.strerror}")
+
+
+def check_port_free(url: LinkUrl) -> None:
+    """Raise :class:`LinkError` if the local port a listening URL needs is taken.
+
+    Bound without ``SO_REUSEADDR``, so any socket already there (with or
+    without it) makes this fail, as it should.
+    """
+    if not url.listens:
+        return
+    kind = socket.SOCK_DGRAM if url.kind == "udpin" else socket.SOCK_STREAM
+    try:
+        with socket.socket(socket.AF_INET, kind) as s:
+            s.bind((url.host, url.port))
+    except OSError as exc:
+        raise _listen_error(url, exc) from None
+
+
+class Transport:
+    """What the link reads from and writes to (one of the subclasses below).
+
+    Attributes:
+        url: the parsed URL.
+        per_datagram: True when :meth:`read` returns whole datagrams (each parsed on its own),
+            False for a byte stream (chunks of it, parsed as one stream).
+        source: the address the last datagram came from (a listening UDP socket), else None.
+    """
+
+    per_datagram = False
+
+    def __init__(self, url: LinkUrl) -> None:
+        self.url = url
+        self.source: Any = None
+
+    def read(self) -> bytes | None:
+        """The next datagram (or chunk of the stream); None when nothing more has arrived."""
+        raise NotImplementedError
+
+    def write(self, buf: bytes, heartbeat: bool = False) -> None:
+        """Send one packed frame (``heartbeat``: it is our HEARTBEAT, which may go to more peers)."""
+        raise NotImplementedError
+
+    def wait(self, timeout: float) -> None:
+        """Block until something can be read, at most ``timeout`` s."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    # The vehicle's address (module docstring); only a listening UDP socket has one to learn.
+
+    def heard_vehicle(self, now: float) -> None:
+        """The last datagram carried a frame of the vehicle's autopilot component."""
+
+    def trust_source(self) -> None:
+        """The last datagram carried a correctly signed frame (signing on)."""
+
+    def forget_vehicle(self) -> None:
+        """Forget the vehicle's address (after a loss)."""
+
+
+class UdpTransport(Transport):
+    """Our own UDP socket: ``udpin`` (listen, learn the vehicle's address) or ``udpout`` (send to one address).
+
+    Args:
+        url: a ``udpin`` or ``udpout`` URL.
+        note_senders: every sender that is not the vehicle becomes a HEARTBEAT peer
+            (signing off); with signing on only :meth:`trust_source` makes one.
+
+    Raises:
+        LinkError: the address cannot be bound (busy port, not ours) or the host resolved.
+    """
+
+    per_datagram = True
+
+    def __init__(self, url: LinkUrl, note_senders: bool = True) -> None:
+        super().__init__(url)
+        self.listening = url.kind == "udpin"
+        self.note_senders = note_senders
+        self.destination: tuple[str, int] | None = None
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if self.listening:
+                sock.bind((url.host, url.port))
+            else:
+                self.destination = (socket.gethostbyname(url.host), url.port)
+        except OSError as exc:
+            sock.close()
+            if self.listening:
+                raise _listen_error(url, exc) from None
+            raise LinkError(f"{url}: cannot resolve host {url.host!r}") from None
+        sock.setblocking(False)
+        self.sock = sock
+        self._recvfrom = sock.recvfrom
+        self.vehicle_address: Any = None
+        self._vehicle_address_heard = -math.inf
+        self._peers: collections.OrderedDict[Any, float] = collections.OrderedDict()
+        self._peer_lock = threading.Lock()
+
+    def read(self) -> bytes | None:
+        try:
+            data, addr = self._recvfrom(UDP_MAX_DATAGRAM)
+        except OSError as exc:
+            if exc.errno in _QUIET_ERRNOS:
+                return None
+            raise
+        if self.listening:
+            self.source = addr
+            if self.note_senders and addr != self.vehicle_address:
+                self._note_peer(addr)
+        return data
+
+    def write(self, buf: bytes, heartbeat: bool = False) -> None:
+        if not self.listening:
+            if self.destination is not None:
+                try:
+                    self.sock.sendto(buf, self.destination)
+                except OSError:
+                    pass  # e.g. ECONNREFUSED while the vehicle is down (pymavlink ignores these too)
+            return
+        dest = self.vehicle_address
+        targets = [] if dest is None else [dest]
+        if heartbeat:
+            targets += [a for a in self._live_peers() if a != dest]
+        for addr in targets:
+            try:
+                self.sock.sendto(buf, addr)
+            except OSError:
+                pass  # e.g. ECONNREFUSED while a peer is down
+
+    def wait(self, timeout: float) -> None:
+        try:
+            select.select([self.sock], [], [], timeout)
+        except (OSError, ValueError):
+            pass
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def heard_vehicle(self, now: float) -> None:
+        addr = self.source
+        if addr is None:
+            return
+        if addr == self.vehicle_address:
+            self._vehicle_address_heard = now
+        elif self.vehicle_address is None or now - self._vehicle_address_heard > VEHICLE_ADDRESS_SWITCH_S:
+            self.vehicle_address = addr
+            self._vehicle_address_heard = now
+            with self._peer_lock:
+                self._peers.pop(addr, None)
+
+    def trust_source(self) -> None:
+        addr = self.source
+        if addr is not None and addr != self.vehicle_address:
+            self._note_peer(addr)
+
+    def forget_vehicle(self) -> None:
+        self.vehicle_address = None
+
+    def _note_peer(self, addr: Any) -> None:
+        """A sender that gets our HEARTBEAT (bounded, most recent kept)."""
+        with self._peer_lock:
+            peers = self._peers
+            peers[addr] = time.monotonic()
+            peers.move_to_end(addr)
+            while len(peers) > MAX_HEARTBEAT_PEERS:
+                peers.popitem(last=False)
+
+    def _live_peers(self) -> list[Any]:
+        limit = time.monotonic() - PEER_EXPIRY_S
+        with self._peer_lock:
+            for addr in [a for a, t in self._peers.items() if t < limit]:
+                del self._peers[addr]
+            return list(self._peers)
+
+
+class StreamTransport(Transport):
+    """A TCP connection or a serial port through pymavlink's ``mavutil.mavlink_connection`` (public API only).
+
+    Raises:
+        LinkError: it cannot be opened (refused, busy port, no such device, no pyserial ...).
+    """
+
+    def __init__(self, url: LinkUrl, component: int) -> None:
+        super().__init__(url)
+        from pymavlink import mavutil  # only for these URL kinds
+
+        check_port_free(url)  # tcpin: pymavlink binds with SO_REUSEADDR
+        kwargs: dict[str, Any] = {"source_system": 1, "source_component": component}
+        if url.kind == "serial":
+            kwargs["baud"] = url.baud
+        if url.kind == "tcpout":
+            kwargs["retries"] = 0
+        try:
+            self.conn = mavutil.mavlink_connection(url.pymavlink, **kwargs)
+        except socket.gaierror:
+            raise LinkError(f"{url}: cannot resolve host {url.host!r}") from None
+        except ConnectionRefusedError:
+            raise LinkError(f"{url}: connection refused (no TCP server there)") from None
+        except OSError as exc:
+            raise LinkError(f"{url}: cannot open: {exc.strerror or exc}") from None
+        except Exception as exc:  # pymavlink raises bare exceptions for some device errors
+            raise LinkError(f"{url}: cannot open: {exc}") from None
+
+    def read(self) -> bytes | None:
+        data = self.conn.recv(STREAM_READ)
+        return bytes(data) if data else None
+
+    def write(self, buf: bytes, heartbeat: bool = False) -> None:
+        self.conn.write(buf)
+
+    def wait(self, timeout: float) -> None:
+        try:
+            self.conn.select(timeout)
+        except (OSError, ValueError):
+            pass
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def open_transport(url: LinkUrl, component: int, note_senders: bool) -> Transport:
+    """The transport for ``url`` (module docstring); raises :class:`LinkError`."""
+    if url.kind in ("udpin", "udpout"):
+        return UdpTransport(url, note_senders=note_senders)
+    return StreamTransport(url, component)
