@@ -17,12 +17,17 @@ and every STATUSTEXT the vehicle sends as a logged message ('L') with its MAVLin
 as the level (PX4's ``mavlink_log`` levels are the same numbers).
 
 Topics (:mod:`geopid.ulog.topics`, PX4 v1.15 fields) are filled from what the vehicle
-computes: the plant state (ground truth: this vehicle has no estimator), the set-point it
-flies (:meth:`~sim_bridge.vehicle.Vehicle.control_setpoint`), the onboard controller's rotor
-commands and collective thrust (:attr:`~sim_bridge.sim.Simulation.actuation`). What it does
-not model is left at PX4's "unknown": NaN for floats where PX4 uses NaN (a set-point axis not
-controlled, the attitude/rate set-points and torque the onboard controller computes but does
-not expose in position control, ``alt_ellipsoid`` without a geoid), 0 or false otherwise.
+computes: the plant state (ground truth: this vehicle has no estimator), the position set-point
+it flies (:meth:`~sim_bridge.vehicle.Vehicle.control_setpoint`), and from the onboard
+controller's last step (:attr:`~sim_bridge.sim.Simulation.actuation`) its rotor commands,
+collective thrust and its loops' set-points: the attitude set-point (the position loop's output,
+or the companion's in offboard attitude), the rate set-point (the attitude loop's output, or the
+companion's rates) and the normalized torque before allocation, as PX4 publishes them
+(``src/modules/mc_pos_control/MulticopterPositionControl.cpp``,
+``src/modules/mc_att_control/mc_att_control_main.cpp``,
+``src/modules/mc_rate_control/MulticopterRateControl.cpp``). What it does not model is left at
+PX4's "unknown": NaN for floats where PX4 uses NaN (a set-point axis not controlled, a loop that
+did not run: direct motor set-points, ``alt_ellipsoid`` without a geoid), 0 or false otherwise.
 
 Rates: PX4's logger default profile (``src/modules/logger/logged_topics.cpp``,
 ``LoggedTopics::add_default_topics``; the interval in ms is its ``add_topic`` argument):
@@ -67,7 +72,7 @@ from geopid.ulog.format import Topic
 from sim_bridge.geo import GeoReference
 from sim_bridge.modes import Mode, Severity
 from sim_bridge.plant.disturbance import SinusoidDisturbance
-from sim_bridge.setpoints import AttitudeSetpoint, PositionSetpoint, RateSetpoint, Setpoint
+from sim_bridge.setpoints import PositionSetpoint, Setpoint
 from sim_bridge.sim import Simulation
 from sim_bridge.telemetry import BATTERY_CELL_MV, BATTERY_CELLS
 
@@ -337,8 +342,6 @@ class FlightLog:
         self._pad_nan = (NAN,) * (T.MAX_ROTORS - n)
         self._pad_zero = (0.0,) * (T.MAX_ROTORS - n)
         self._pad_outputs = (0.0,) * (16 - n)
-        # The onboard controller's scale from N m to PX4's normalized torque (wrench actuation only).
-        self._torque_scale = sim.onboard.torque_scale.tolist()
         dist = sim.plant.disturbance
         self._sinusoid = dist if isinstance(dist, SinusoidDisturbance) else None
         sim.vehicle.on_arming = self._on_arming
@@ -450,16 +453,16 @@ class FlightLog:
 
     def _write_due(self, t: int) -> None:
         due = self._due
-        # What several topics share, once: the set-point flown and the attitude quaternion.
+        # What several topics share, once: the position set-point flown and the attitude quaternion.
         sp = self.sim.vehicle.control_setpoint()
         q = quat_from_matrix(self.sim.state.R).tolist()
         if t >= due[0]:
             due[0] = _next_time(due[0], FAST_US, t)
-            self._write_fast(t, sp, q)
+            self._write_fast(t, q)
             self._check_status(t)
         if t >= due[1]:
             due[1] = _next_time(due[1], ATTITUDE_US, t)
-            self._write_attitude(t, sp, q)
+            self._write_attitude(t, q)
         if t >= due[2]:
             due[2] = _next_time(due[2], POSITION_US, t)
             self._write_position(t, sp)
@@ -488,7 +491,7 @@ class FlightLog:
             self._write_land(t)
         self._write_status(t, force=False)
 
-    def _write_fast(self, t: int, sp: Setpoint | None, q: list[float]) -> None:
+    def _write_fast(self, t: int, q: list[float]) -> None:
         w = self._w
         assert w is not None
         sim = self.sim
@@ -500,17 +503,19 @@ class FlightLog:
         w.write(T.VEHICLE_ANGULAR_VELOCITY, t, _ANG_VEL((t, *omega, *deriv)))
         act = sim.actuation
         thrust = act.thrust
-        if isinstance(sp, RateSetpoint):
-            r = sp.rates.tolist()
-            w.write(T.VEHICLE_RATES_SETPOINT, t, _RATES_SP((r[0], r[1], r[2], 0.0, 0.0, -sp.thrust)))
+        # The rate loop's set-point and output of the last step (the attitude loop's output or the
+        # companion's rates; the torque before allocation); NaN when it did not run (direct motors, idle).
+        rates = act.rate_setpoint
+        if rates is not None:
+            r = rates.tolist()
+            w.write(T.VEHICLE_RATES_SETPOINT, t, _RATES_SP((r[0], r[1], r[2], 0.0, 0.0, -thrust)))
         else:
             w.write(T.VEHICLE_RATES_SETPOINT, t, _RATES_SP((NAN, NAN, NAN, NAN, NAN, NAN)))
         w.write(T.VEHICLE_THRUST_SETPOINT, t, _THRUST_SP((t, 0.0, 0.0, -thrust)))
-        if act.wrench is not None:
-            tq = act.wrench[1].tolist()
-            k = self._torque_scale
-            w.write(T.VEHICLE_TORQUE_SETPOINT, t, _TORQUE_SP((t, tq[0] / k[0], tq[1] / k[1], tq[2] / k[2])))
-        else:  # the rate controller's output is not exposed by the onboard controller
+        torque = act.torque_setpoint
+        if torque is not None:
+            w.write(T.VEHICLE_TORQUE_SETPOINT, t, _TORQUE_SP((t, *torque.tolist())))
+        else:
             w.write(T.VEHICLE_TORQUE_SETPOINT, t, _TORQUE_SP((t, NAN, NAN, NAN)))
         orth = _orthogonality_error(s.R.ravel().tolist())
         cmds = act.commands.tolist()
@@ -545,11 +550,14 @@ class FlightLog:
         x, y, z = np.asarray(dist(t_s, self.sim.state), dtype=float).tolist()  # a custom callable (tests)
         return (x, y, z)
 
-    def _write_attitude(self, t: int, sp: Setpoint | None, q: list[float]) -> None:
+    def _write_attitude(self, t: int, q: list[float]) -> None:
         w = self._w
         assert w is not None
         w.write(T.VEHICLE_ATTITUDE, t, _ATT((t, *q)))
-        if isinstance(sp, AttitudeSetpoint):
+        # What the attitude loop tracked in the last step: the position loop's output in position
+        # control, the companion's set-point in offboard attitude; NaN when it did not run.
+        sp = self.sim.actuation.attitude_setpoint
+        if sp is not None:
             qd = sp.q.tolist()
             norm = math.sqrt(qd[0] ** 2 + qd[1] ** 2 + qd[2] ** 2 + qd[3] ** 2)
             qd = [x / norm for x in qd]
@@ -559,7 +567,7 @@ class FlightLog:
                 t,
                 _ATT_SP((roll, pitch, yaw, sp.yaw_rate, *qd, 0.0, 0.0, -sp.thrust)),
             )
-        else:  # position control computes it inside the onboard controller (not exposed)
+        else:
             w.write(T.VEHICLE_ATTITUDE_SETPOINT, t, _ATT_SP((NAN, NAN, NAN, NAN, *_NAN4, *_NAN3)))
 
     def _write_position(self, t: int, sp: Setpoint | None) -> None:

@@ -59,12 +59,26 @@ class Actuation:
             (actuation ``"wrench"``), or None to drive the plant with ``commands``.
         saturated: the allocator could not deliver the demand.
         thrust: normalized collective thrust demanded (0 when not computed).
+        attitude_setpoint: the attitude set-point the attitude loop tracked (quaternion
+            ``(w, x, y, z)`` body FRD -> world NED, normalized thrust, yaw rate rad/s or NaN):
+            the position loop's output in position control, the companion's set-point in
+            offboard attitude; None when the attitude loop did not run (rates, motors, idle).
+        rate_setpoint: (3,) body rate set-point (rad/s, body FRD) the rate loop tracked: the
+            attitude loop's output, or the companion's rates; None when the rate loop did not run.
+        torque_setpoint: (3,) normalized torque demand of the rate loop (PX4
+            ``vehicle_torque_setpoint.xyz``, body FRD, before allocation; N m is this times
+            :attr:`OnboardController.torque_scale`); None when the rate loop did not run.
+
+    The set-point arrays are the controllers' own outputs of this step, not copies: read, never write.
     """
 
     commands: Array
     wrench: tuple[float, Array] | None = None
     saturated: bool = False
     thrust: float = 0.0
+    attitude_setpoint: AttitudeSetpoint | None = None
+    rate_setpoint: Array | None = None
+    torque_setpoint: Array | None = None
 
 
 class OnboardController:
@@ -168,7 +182,9 @@ class OnboardController:
         self._last_kind = kind
         if isinstance(sp, PositionSetpoint):
             sp = self._position_step(state, sp, dt)
+        att_sp: AttitudeSetpoint | None = None
         if isinstance(sp, AttitudeSetpoint):
+            att_sp = sp
             yawspeed = None if math.isnan(sp.yaw_rate) else float(sp.yaw_rate)
             rate_sp = self.attitude.update(quat_from_matrix(state.R), sp.q / np.linalg.norm(sp.q), yawspeed)
             thrust = sp.thrust
@@ -184,7 +200,7 @@ class OnboardController:
         res = self._alloc.allocate(torque, thrust_n)
         self._unallocated = res.unallocated_torque
         wrench = (thrust_n, torque) if self._actuation == "wrench" else None
-        return Actuation(res.commands, wrench, bool(res.saturated), float(thrust))
+        return Actuation(res.commands, wrench, bool(res.saturated), float(thrust), att_sp, rate_sp, u_torque)
 
     def _position_step(self, state: VehicleState, sp: PositionSetpoint, dt: float) -> AttitudeSetpoint:
         p = self._params

@@ -148,6 +148,60 @@ def test_one_flight_in_process_matches_the_csv_the_table_and_the_statustexts(tmp
     assert np.all(np.isnan(_topic(ulog, "actuator_motors")["control[4]"]))  # unused motors: NaN, as PX4
 
 
+def _body_z(data: dict[str, np.ndarray], field: str) -> np.ndarray:
+    """(n, 3) body z axes in world NED of the quaternions ``field[0..3]`` (w, x, y, z) of a topic."""
+    w, x, y, z = (data[f"{field}[{i}]"].astype(float) for i in range(4))
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+
+
+def test_position_control_logs_the_onboard_loops_set_points(tmp_path: Path) -> None:
+    """Takeoff, hover, a 3 m reposition: the attitude, rate and torque set-points of the onboard
+    cascade (the position loop's attitude, the attitude loop's rates, the rate loop's torque)."""
+    sim = _sim()
+    fl = FlightLog(tmp_path, sim, GeoReference(), 1)
+    sim.vehicle.request_arm(sim.t, sim.state)
+    sim.vehicle.request_takeoff(sim.t, sim.state)
+    _steps(sim, fl, 250 * 6)  # up to MIS_TAKEOFF_ALT, then Hold
+    assert sim.vehicle.mode is Mode.HOLD
+    t_move = sim.t_us
+    sim.vehicle.request_reposition(sim.t, sim.state, np.array([3.0, 0.0, math.nan]), math.nan, True)
+    _steps(sim, fl, 250 * 4)
+    fl.close()
+    [path] = fl.paths
+    ulog = read_quietly(path)
+    att, att_sp = _topic(ulog, "vehicle_attitude"), _topic(ulog, "vehicle_attitude_setpoint")
+    rates, torque = _topic(ulog, "vehicle_rates_setpoint"), _topic(ulog, "vehicle_torque_setpoint")
+    thrust = _topic(ulog, "vehicle_thrust_setpoint")
+    # The arming sample holds the disarmed step (no loop ran); every later one is finite.
+    for data, fields in (
+        (att_sp, ("roll_body", "pitch_body", "yaw_body", *(f"q_d[{i}]" for i in range(4)), "thrust_body[2]")),
+        (rates, ("roll", "pitch", "yaw", "thrust_body[2]")),
+        (torque, ("xyz[0]", "xyz[1]", "xyz[2]")),
+    ):
+        assert data["timestamp"].size > 100
+        for f in fields:
+            assert np.all(np.isfinite(data[f][1:])), f
+    assert np.array_equal(rates["timestamp"], thrust["timestamp"])
+    assert np.array_equal(rates["thrust_body[2]"][1:], thrust["xyz[2]"][1:])
+    assert np.all(att_sp["thrust_body[2]"][1:] < -0.2)  # upwards, a hover's share of the thrust
+
+    # Tilt: the angle between the desired and the actual thrust axis (body z).
+    assert np.array_equal(att["timestamp"], att_sp["timestamp"])
+    t = att["timestamp"].astype(np.int64)
+    z, z_d = _body_z(att, "q"), _body_z(att_sp, "q_d")
+    error = np.degrees(np.arccos(np.clip(np.sum(z * z_d, axis=1), -1.0, 1.0)))
+    tilt_d = np.degrees(np.arccos(np.clip(z_d[:, 2], -1.0, 1.0)))
+    hover = (t > t_move - 1_000_000) & (t <= t_move)
+    assert hover.sum() == 20 and np.all(error[hover] < 1.0) and np.all(tilt_d[hover] < 1.0)  # steady hover
+    move = t > t_move
+    assert error[move][0] > 10.0  # the set-point steps first; the vehicle follows
+    settled = t > t_move + 300_000
+    assert tilt_d[settled].max() > 10.0 and np.all(error[settled] < 10.0)
+    # The rate set-point turns the vehicle into the move (pitch down, north) and back; torque follows.
+    assert rates["pitch"][rates["timestamp"] > t_move].min() < -0.5
+    assert np.abs(torque["xyz[1]"][torque["timestamp"] > t_move]).max() > 0.01
+
+
 def test_every_flight_is_its_own_file_and_a_close_ends_the_open_one(tmp_path: Path) -> None:
     sim = _sim()
     fl = FlightLog(tmp_path, sim, GeoReference(), 1)
@@ -348,6 +402,14 @@ def test_a_lockstep_offboard_flight_is_one_log_equal_to_the_csv(tmp_path: Path) 
     assert assert_log_matches_csv(ulog, _csv_rows(csv_path)) > 50
     sp = _topic(ulog, "trajectory_setpoint")
     assert np.any(sp["position[2]"] == np.float32(-1.5))  # the offboard set-point
+    # Offboard position set-points are flown by the onboard cascade: its loops' set-points are
+    # logged over the 2 s climb and the descent (NaN only while no loop runs: landed, disarmed).
+    for name, field, at_least in (
+        ("vehicle_attitude_setpoint", "q_d[0]", 30),  # 20 Hz
+        ("vehicle_rates_setpoint", "pitch", 75),  # 50 Hz
+        ("vehicle_torque_setpoint", "xyz[1]", 75),
+    ):
+        assert np.isfinite(_topic(ulog, name)[field]).sum() >= at_least, name
 
 
 def test_kill_9_mid_flight_leaves_a_log_that_reads_to_its_last_flushed_block(tmp_path: Path) -> None:

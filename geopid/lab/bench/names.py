@@ -36,6 +36,7 @@ _EXPECTED: dict[int, list[tuple[str, str]]] = {
         ("sitl.udp_pingpong", "round trips/s"),
         ("sitl.lockstep.rtf_vs_baseline", "ratio"),
         ("sitl.lockstep.rtf_vs_companion_baseline", "ratio"),
+        ("sitl.lockstep.rtf_ulog_vs_off", "ratio"),
     ],
     5: [
         (f"rt.{mode}.{k}", unit)

@@ -174,9 +174,11 @@ class Pair:
         companion_args: tuple[str, ...] = (),
         vehicle_env: dict[str, str] | None = None,
         companion_env: dict[str, str] | None = None,
+        vehicle_args: tuple[str, ...] = (),
     ) -> None:
         self.workdir = workdir
         self.vehicle_env = vehicle_env
+        self.vehicle_args = vehicle_args
         self.companion_env = companion_env
         self.companion_args = companion_args
         self.lockstep = lockstep
@@ -197,7 +199,7 @@ class Pair:
         self.vehicle = VehicleProcess(
             self.instance,
             lockstep=self.lockstep,
-            extra_args=list(VEHICLE_ARGS),
+            extra_args=[*VEHICLE_ARGS, *self.vehicle_args],
             log_path=self.workdir / f"sim-bridge-{tag}.log",
             env=self.vehicle_env,
         )
@@ -273,8 +275,10 @@ def fly_pairs(
     companion_args: tuple[str, ...] = (),
     vehicle_env: dict[str, str] | None = None,
     companion_env: dict[str, str] | None = None,
+    vehicle_args: tuple[str, ...] = (),
 ) -> tuple[list[PairResult], float]:
     """``n`` pairs at once; results and the wall time from the first start to the last exit.
+    ``vehicle_args``: more ``sim-bridge`` arguments (after :data:`VEHICLE_ARGS`).
 
     The instances are leased (their ports, including those instances 40 apart
     share, are locked against every process that leases), but a program that
@@ -284,7 +288,17 @@ def fly_pairs(
     """
     for attempt in range(PORT_RETRIES + 1):
         results, wall = _fly_pairs_once(
-            n, workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env, companion_env
+            n,
+            workdir,
+            lockstep,
+            duration,
+            rerun,
+            companion_set,
+            timeout,
+            companion_args,
+            vehicle_env,
+            companion_env,
+            vehicle_args,
         )
         if attempt == PORT_RETRIES or not any(PORT_CLASH in r.error for r in results):
             return results, wall
@@ -306,13 +320,23 @@ def _fly_pairs_once(
     companion_args: tuple[str, ...],
     vehicle_env: dict[str, str] | None = None,
     companion_env: dict[str, str] | None = None,
+    vehicle_args: tuple[str, ...] = (),
 ) -> tuple[list[PairResult], float]:
     pairs: list[Pair] = []
     t0 = time.monotonic()
     try:
         for _ in range(n):
             pair = Pair(
-                workdir, lockstep, duration, rerun, companion_set, timeout, companion_args, vehicle_env, companion_env
+                workdir,
+                lockstep,
+                duration,
+                rerun,
+                companion_set,
+                timeout,
+                companion_args,
+                vehicle_env,
+                companion_env,
+                vehicle_args,
             )
             pairs.append(pair)
             pair.start()
@@ -423,6 +447,7 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
         return [pp_row] + [r for r in _skipped(4, f"lockstep flight failed: {res.error}") if r.name != pp_row.name]
     vs_row = _vs_baseline_row(quick, workdir, mission, res)
     vs_companion_row = _vs_baseline_row(quick, workdir, mission, res, side="companion")
+    ulog_row = _ulog_row(quick, workdir, mission, res)
     t = res.timing
     rtf = res.rtf
     ticks = float(t.get("ticks") or 0)
@@ -500,6 +525,7 @@ def lockstep_rows(quick: bool, workdir: Path) -> list[Row]:
         pp_row,
         vs_row,
         vs_companion_row,
+        ulog_row,
     ]
 
 
@@ -507,6 +533,85 @@ def _cpu_per_tick_ms(res: PairResult, who: str) -> float:
     s = res.samples[who]
     ticks = float(res.timing.get("ticks") or 0)
     return 1e3 * (s.cpu[-1] - s.cpu[0]) / ticks if ticks and len(s.t) > 1 else math.nan
+
+
+def _fly_in_turn(
+    quick: bool,
+    workdir: Path,
+    mission: float,
+    first: PairResult,
+    vehicle_env: dict[str, str] | None = None,
+    companion_env: dict[str, str] | None = None,
+    vehicle_args: tuple[str, ...] = (),
+    label: str = "variant",
+) -> tuple[list[PairResult], list[PairResult]] | str:
+    """Lockstep flights of this checkout as is (``first`` is the first of them) and of the variant
+    (the given environments, vehicle arguments), in turn, order alternated, so slow drift of the
+    machine's load hits both alike: ``(ours, variant)`` of :data:`BASELINE_PAIRS_QUICK` /
+    :data:`BASELINE_PAIRS_FULL` flights each, or why a flight failed (``label`` names the variant)."""
+    ours: list[PairResult] = [first]
+    variant: list[PairResult] = []
+    for k in range(BASELINE_PAIRS_QUICK if quick else BASELINE_PAIRS_FULL):
+        for which in ("ours", "variant") if k % 2 == 0 else ("variant", "ours"):  # ours[0] is `first`
+            if which == "ours" and len(ours) > k:
+                continue
+            is_variant = which == "variant"
+            (r,), _w = fly_pairs(
+                1,
+                workdir,
+                lockstep=True,
+                duration=mission,
+                vehicle_env=vehicle_env if is_variant else None,
+                companion_env=companion_env if is_variant else None,
+                vehicle_args=vehicle_args if is_variant else (),
+            )
+            if not r.ok:
+                return f"{label if is_variant else 'ours'} lockstep flight failed: {r.error}"
+            (variant if is_variant else ours).append(r)
+    return ours, variant
+
+
+def _ulog_row(quick: bool, workdir: Path, mission: float, first: PairResult) -> Row:
+    """``sitl.lockstep.rtf_ulog_vs_off``: the real-time factor with ``sim-bridge --ulog DIR`` (the
+    vehicle's flight logs, :mod:`sim_bridge.flight_log`) over without, flown in turn; the median of
+    the per-pair ratios."""
+    from geopid.lab.bench.core import median, spread
+
+    name, unit = "sitl.lockstep.rtf_ulog_vs_off", "ratio"
+    ulog_dir = workdir / "ulog"
+    flown = _fly_in_turn(quick, workdir, mission, first, vehicle_args=("--ulog", str(ulog_dir)), label="--ulog")
+    if isinstance(flown, str):
+        return skipped_row(name, unit, flown, 4)
+    off, on = flown
+    logs = sorted(ulog_dir.rglob("*.ulg"))
+    if len(logs) < len(on):  # one per flight (arming to disarming): the option took effect
+        return skipped_row(name, unit, f"{len(on)} flights with --ulog wrote {len(logs)} logs", 4)
+    ratios = [u.rtf / o.rtf for u, o in zip(on, off)]
+    cpu_on = [_cpu_per_tick_ms(r, "vehicle") for r in on]
+    cpu_off = [_cpu_per_tick_ms(r, "vehicle") for r in off]
+    return Row(
+        name,
+        median(ratios),
+        unit,
+        baseline="the same vehicle without --ulog",
+        baseline_value=median([o.rtf for o in off]),
+        ratio=median(ratios),
+        section=4,
+        spread=spread(ratios),
+        repeats=len(ratios),
+        note=(
+            f"real-time factor with --ulog / without, {len(ratios)} pairs flown in turn: with "
+            f"{', '.join(f'{r.rtf:.2f}' for r in on)} x, without {', '.join(f'{r.rtf:.2f}' for r in off)} x; "
+            f"vehicle CPU per tick with {median(cpu_on):.3f} ms, without {median(cpu_off):.3f} ms; "
+            f"logs {', '.join(f'{p.stat().st_size // 1024} KB' for p in logs)}"
+        ),
+        extra={
+            "rtf_ulog": [r.rtf for r in on],
+            "rtf_off": [r.rtf for r in off],
+            "vehicle_cpu_ms_per_tick_ulog": cpu_on,
+            "vehicle_cpu_ms_per_tick_off": cpu_off,
+        },
+    )
 
 
 def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResult, side: str = "vehicle") -> Row:
@@ -536,24 +641,18 @@ def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResu
     if not (baseline / package / "__init__.py").is_file():
         return skipped_row(name, unit, f"{baseline} holds no {package} package", 4)
     env = {"PYTHONPATH": str(baseline) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    ours: list[PairResult] = [first]
-    base: list[PairResult] = []
-    for k in range(BASELINE_PAIRS_QUICK if quick else BASELINE_PAIRS_FULL):
-        for which in ("ours", "base") if k % 2 == 0 else ("base", "ours"):  # ours[0] is `first`
-            if which == "ours" and len(ours) > k:
-                continue
-            b_env = env if which == "base" else None
-            (r,), _w = fly_pairs(
-                1,
-                workdir,
-                lockstep=True,
-                duration=mission,
-                vehicle_env=b_env if side == "vehicle" else None,
-                companion_env=b_env if side == "companion" else None,
-            )
-            if not r.ok:
-                return skipped_row(name, unit, f"{which} lockstep flight failed: {r.error}", 4)
-            (base if which == "base" else ours).append(r)
+    flown = _fly_in_turn(
+        quick,
+        workdir,
+        mission,
+        first,
+        vehicle_env=env if side == "vehicle" else None,
+        companion_env=env if side == "companion" else None,
+        label="base",
+    )
+    if isinstance(flown, str):
+        return skipped_row(name, unit, flown, 4)
+    ours, base = flown
     ratios = [o.rtf / b.rtf for o, b in zip(ours, base)]
     cpu = {
         who: ([_cpu_per_tick_ms(r, who) for r in ours], [_cpu_per_tick_ms(r, who) for r in base])
