@@ -459,7 +459,7 @@ def download(lf: Any, entry: Any, dest: Path, timeout: float = 60.0) -> tuple[An
 
 
 def test_mavsdk_log_files_lists_and_downloads_byte_identical_logs(tmp_path: Path) -> None:
-    mavsdk = pytest.importorskip("mavsdk")
+    import mavsdk  # a dependency of the project (pyproject.toml): never skipped
     from mavsdk.plugins.log_files import LogFiles, LogFilesResult
 
     logdir, out = tmp_path / "logs", tmp_path / "downloads"
