@@ -571,11 +571,34 @@ def _fly_in_turn(
     return ours, variant
 
 
+def _in_turn_row(
+    name: str, ours: list[PairResult], other: list[PairResult], baseline: str, note: str, extra: dict[str, Any]
+) -> Row:
+    """The ratio row of pairs flown in turn (:func:`_fly_in_turn`): the median of the per-pair
+    real-time-factor ratios ``ours / other``, its spread, and ``other``'s median as the baseline."""
+    from geopid.lab.bench.core import median, spread
+
+    ratios = [o.rtf / b.rtf for o, b in zip(ours, other)]
+    return Row(
+        name,
+        median(ratios),
+        "ratio",
+        baseline=baseline,
+        baseline_value=median([b.rtf for b in other]),
+        ratio=median(ratios),
+        section=4,
+        spread=spread(ratios),
+        repeats=len(ratios),
+        note=note,
+        extra=extra,
+    )
+
+
 def _ulog_row(quick: bool, workdir: Path, mission: float, first: PairResult) -> Row:
     """``sitl.lockstep.rtf_ulog_vs_off``: the real-time factor with ``sim-bridge --ulog DIR`` (the
     vehicle's flight logs, :mod:`sim_bridge.flight_log`) over without, flown in turn; the median of
     the per-pair ratios."""
-    from geopid.lab.bench.core import median, spread
+    from geopid.lab.bench.core import median
 
     name, unit = "sitl.lockstep.rtf_ulog_vs_off", "ratio"
     ulog_dir = workdir / "ulog"
@@ -586,21 +609,15 @@ def _ulog_row(quick: bool, workdir: Path, mission: float, first: PairResult) -> 
     logs = sorted(ulog_dir.rglob("*.ulg"))
     if len(logs) < len(on):  # one per flight (arming to disarming): the option took effect
         return skipped_row(name, unit, f"{len(on)} flights with --ulog wrote {len(logs)} logs", 4)
-    ratios = [u.rtf / o.rtf for u, o in zip(on, off)]
     cpu_on = [_cpu_per_tick_ms(r, "vehicle") for r in on]
     cpu_off = [_cpu_per_tick_ms(r, "vehicle") for r in off]
-    return Row(
+    return _in_turn_row(
         name,
-        median(ratios),
-        unit,
-        baseline="the same vehicle without --ulog",
-        baseline_value=median([o.rtf for o in off]),
-        ratio=median(ratios),
-        section=4,
-        spread=spread(ratios),
-        repeats=len(ratios),
+        on,
+        off,
+        "the same vehicle without --ulog",
         note=(
-            f"real-time factor with --ulog / without, {len(ratios)} pairs flown in turn: with "
+            f"real-time factor with --ulog / without, {len(on)} pairs flown in turn: with "
             f"{', '.join(f'{r.rtf:.2f}' for r in on)} x, without {', '.join(f'{r.rtf:.2f}' for r in off)} x; "
             f"vehicle CPU per tick with {median(cpu_on):.3f} ms, without {median(cpu_off):.3f} ms; "
             f"logs {', '.join(f'{p.stat().st_size // 1024} KB' for p in logs)}"
@@ -619,7 +636,7 @@ def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResu
     ``VEHICLE_BASELINE``, same companion) or ``sitl.lockstep.rtf_vs_companion_baseline``
     (``side="companion"``: this companion against ``COMPANION_BASELINE``, same vehicle), flown in
     turn (order alternated); the ratio is the median of the per-pair ratios."""
-    from geopid.lab.bench.core import median, spread
+    from geopid.lab.bench.core import median
 
     if side == "vehicle":
         name, baseline, package, option = (
@@ -653,7 +670,6 @@ def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResu
     if isinstance(flown, str):
         return skipped_row(name, unit, flown, 4)
     ours, base = flown
-    ratios = [o.rtf / b.rtf for o, b in zip(ours, base)]
     cpu = {
         who: ([_cpu_per_tick_ms(r, who) for r in ours], [_cpu_per_tick_ms(r, who) for r in base])
         for who in ("companion", "vehicle")
@@ -661,18 +677,13 @@ def _vs_baseline_row(quick: bool, workdir: Path, mission: float, first: PairResu
     c_o, c_b = cpu[side]
     o_o, o_b = cpu["vehicle" if side == "companion" else "companion"]
     other = "vehicle" if side == "companion" else "companion"
-    return Row(
+    return _in_turn_row(
         name,
-        median(ratios),
-        unit,
-        baseline=f"{side} from {baseline}",
-        baseline_value=median([b.rtf for b in base]),
-        ratio=median(ratios),
-        section=4,
-        spread=spread(ratios),
-        repeats=len(ratios),
+        ours,
+        base,
+        f"{side} from {baseline}",
         note=(
-            f"real-time factor of this {side} / the baseline's, {len(ratios)} pairs flown in turn: ours "
+            f"real-time factor of this {side} / the baseline's, {len(ours)} pairs flown in turn: ours "
             f"{', '.join(f'{r.rtf:.2f}' for r in ours)} x, baseline {', '.join(f'{r.rtf:.2f}' for r in base)} x; "
             f"{side} CPU per tick ours {median(c_o):.3f} ms, baseline {median(c_b):.3f} ms; "
             f"{other} CPU per tick with ours {median(o_o):.3f} ms, with the baseline {median(o_b):.3f} ms"
